@@ -1,0 +1,47 @@
+//! Renderer speed: frames per second with anti-aliasing at 640x480 and 1280x720.
+//! `cargo bench --bench render`
+
+use avs::scenario::Scenario;
+use avs::sim::{render, TrueCamera, Truth};
+use criterion::{criterion_group, criterion_main, Criterion};
+
+fn bench_render(c: &mut Criterion) {
+    let scenario = Scenario::load("default").expect("built-in");
+    let world = scenario.world().expect("world");
+    let params = scenario.render_params();
+    let start = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
+    let mut group = c.benchmark_group("render");
+    for (w, h, f) in [(640u32, 480u32, 1.0), (1280, 720, 2.0)] {
+        let a = scenario.camera.a;
+        let camera = TrueCamera::new(w, h, [a[0] * f, a[1] * f, a[2] * f, a[3] * f, a[4] * f]);
+        let _ = Truth::new(&camera, &world, &start);
+        for (name, pose) in [("desired", world.desired_from_world), ("initial", start)] {
+            group.bench_function(format!("{w}x{h}/{name}/spp{}", params.samples_per_pixel), |b| {
+                b.iter(|| render(&world, &camera, &pose, &params, 0))
+            });
+        }
+    }
+    group.finish();
+    // Stage split at 640x480, initial pose.
+    let camera = scenario.true_camera();
+    let mut stages = c.benchmark_group("render-stages");
+    stages.bench_function("radiance/spp16", |b| {
+        b.iter(|| avs::sim::render::raster::radiance(&world, &camera, &start, &params))
+    });
+    let no_aa = avs::sim::RenderParams { samples_per_pixel: 1, ..params };
+    stages.bench_function("radiance/spp1", |b| {
+        b.iter(|| avs::sim::render::raster::radiance(&world, &camera, &start, &no_aa))
+    });
+    let radiance = avs::sim::render::raster::radiance(&world, &camera, &start, &params);
+    stages.bench_function("sensor/blur+noise", |b| {
+        b.iter(|| avs::sim::render::sensor::expose(radiance.clone(), &camera, &params, 0))
+    });
+    stages.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20);
+    targets = bench_render
+}
+criterion_main!(benches);

@@ -1,0 +1,72 @@
+//! Marker dictionaries from OpenCV's `aruco` module.
+
+use super::{CvContext, CvError};
+use crate::scenario::MarkerDictionary;
+use crate::sim::world::MarkerBits;
+use opencv::core::{Mat, MatTraitConst};
+use opencv::{aruco, prelude::*};
+
+fn dictionary_name(d: MarkerDictionary) -> aruco::PREDEFINED_DICTIONARY_NAME {
+    match d {
+        MarkerDictionary::AprilTag36h11 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11,
+        MarkerDictionary::Aruco4x4_50 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_4X4_50,
+        MarkerDictionary::Aruco6x6_250 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_250,
+    }
+}
+
+/// Errors getting a marker.
+#[derive(Debug, thiserror::Error)]
+pub enum MarkerError {
+    /// OpenCV failed.
+    #[error(transparent)]
+    Cv(#[from] CvError),
+    /// The id is not in the dictionary.
+    #[error("marker id {id} is not in the dictionary (it has {size} markers)")]
+    BadId {
+        /// Requested id.
+        id: u32,
+        /// Dictionary size.
+        size: i32,
+    },
+}
+
+/// The cells of marker `id` (one-cell black border included), as OpenCV draws it.
+pub fn marker_bits(dictionary: MarkerDictionary, id: u32) -> Result<MarkerBits, MarkerError> {
+    let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
+    let size = dict.bytes_list().rows();
+    if id as i32 >= size {
+        return Err(MarkerError::BadId { id, size });
+    }
+    let cells = (dict.marker_size() + 2) as usize;
+    let mut img = Mat::default();
+    // One pixel per cell: OpenCV draws each cell as a uniform square.
+    aruco::draw_marker(&dict, id as i32, cells as i32, &mut img, 1).cv("draw_marker")?;
+    let mut black = Vec::with_capacity(cells * cells);
+    for r in 0..cells as i32 {
+        for c in 0..cells as i32 {
+            black.push(*img.at_2d::<u8>(r, c).cv("marker pixel")? < 128);
+        }
+    }
+    Ok(MarkerBits { cells, black })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn apriltag_has_a_black_border_and_inner_bits() {
+        let bits = marker_bits(MarkerDictionary::AprilTag36h11, 7).unwrap();
+        assert_eq!(bits.cells, 8);
+        let n = bits.cells;
+        for i in 0..n {
+            assert!(bits.black[i] && bits.black[(n - 1) * n + i] && bits.black[i * n] && bits.black[i * n + n - 1]);
+        }
+        let inner_white = (1..n - 1)
+            .flat_map(|r| (1..n - 1).map(move |c| (r, c)))
+            .filter(|&(r, c)| !bits.black[r * n + c])
+            .count();
+        assert!(inner_white > 5 && inner_white < 31, "{inner_white}");
+        assert!(marker_bits(MarkerDictionary::Aruco4x4_50, 50).is_err());
+    }
+}

@@ -1,0 +1,40 @@
+//! The `avs` command line: one submodule per subcommand.
+
+pub mod render;
+
+use clap::{Parser, Subcommand};
+
+/// Adaptive visual servoing with unknown camera intrinsics, on real pixels.
+#[derive(Debug, Parser)]
+#[command(name = "avs", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// List the built-in scenarios.
+    Scenarios,
+    /// Render a scenario's image sequence with its ground truth.
+    Render(render::RenderArgs),
+}
+
+/// Run the command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Scenarios => {
+            for (name, text) in avs::scenario::BUILTIN {
+                let summary = text
+                    .lines()
+                    .find_map(|l| l.strip_prefix("# "))
+                    .unwrap_or("");
+                println!("{name:<12} {summary}");
+            }
+            Ok(())
+        }
+        Command::Render(args) => render::run(&args),
+    }
+}

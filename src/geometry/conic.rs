@@ -1,0 +1,77 @@
+//! The image of a disk under a plane-to-image homography.
+//!
+//! A circle of centre `c` and radius `r` on a plane is the conic
+//! `C = [[1, 0, -cx], [0, 1, -cy], [-cx, -cy, cx^2 + cy^2 - r^2]]` (`x^T C x = 0`). Under
+//! `p ~ H x` it maps to `C' = H^-T C H^-1`. The centre of the image ellipse is the pole of
+//! the line at infinity, `C'^-1 [0, 0, 1]^T`, which is **not** `H c` (the projection of the
+//! disk's centre) unless the plane is fronto-parallel: the centroid of a disk's image is
+//! biased by perspective. [`ellipse_center_shift`] gives that bias.
+
+use super::{Mat3, PixelPoint, Vec3};
+
+/// The image conic of the circle (`centre`, `radius`) in plane coordinates under `image_from_plane`.
+pub fn image_conic(image_from_plane: &Mat3, center: (f64, f64), radius: f64) -> Option<Mat3> {
+    let (cx, cy) = center;
+    let c = Mat3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, -cx, -cy, cx * cx + cy * cy - radius * radius);
+    let h_inv = image_from_plane.try_inverse()?;
+    Some(h_inv.transpose() * c * h_inv)
+}
+
+/// Centre of the image ellipse of a disk; `None` if the image is not a bounded ellipse.
+pub fn ellipse_center(image_from_plane: &Mat3, center: (f64, f64), radius: f64) -> Option<PixelPoint> {
+    let conic = image_conic(image_from_plane, center, radius)?;
+    let pole = conic.try_inverse()? * Vec3::z();
+    (pole[2].abs() > 1e-15).then(|| PixelPoint::new(pole[0] / pole[2], pole[1] / pole[2]))
+}
+
+/// `ellipse centre - projection of the disk centre`, in pixels.
+pub fn ellipse_center_shift(image_from_plane: &Mat3, center: (f64, f64), radius: f64) -> Option<(f64, f64)> {
+    let e = ellipse_center(image_from_plane, center, radius)?;
+    let p = image_from_plane * Vec3::new(center.0, center.1, 1.0);
+    Some((e.u - p[0] / p[2], e.v - p[1] / p[2]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn fronto_parallel_disk_has_no_shift() {
+        let h = Mat3::new(800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0);
+        let (du, dv) = ellipse_center_shift(&h, (0.1, -0.05), 0.02).unwrap();
+        assert_relative_eq!(du, 0.0, epsilon = 1e-9);
+        assert_relative_eq!(dv, 0.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn tilted_disk_centre_shifts_towards_the_far_side() {
+        // Plane tilted about the y axis by 60 degrees, 1 m away.
+        let (c, s) = (60f64.to_radians().cos(), 60f64.to_radians().sin());
+        let k = Mat3::new(800.0, 0.0, 320.0, 0.0, 800.0, 240.0, 0.0, 0.0, 1.0);
+        // Columns: r1 = (c, 0, s), r2 = (0, 1, 0), t = (0, 0, 1).
+        let h = k * Mat3::new(c, 0.0, 0.0, 0.0, 1.0, 0.0, s, 0.0, 1.0);
+        let (du, _) = ellipse_center_shift(&h, (0.0, 0.0), 0.02).unwrap();
+        // Check against the centroid of the traced ellipse (shoelace formula).
+        let n = 20000;
+        let (mut su, mut area) = (0.0, 0.0);
+        let pts: Vec<(f64, f64)> = (0..n)
+            .map(|i| {
+                let a = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
+                let p = h * Vec3::new(0.02 * a.cos(), 0.02 * a.sin(), 1.0);
+                (p[0] / p[2], p[1] / p[2])
+            })
+            .collect();
+        for i in 0..n {
+            let (x0, y0) = pts[i];
+            let (x1, y1) = pts[(i + 1) % n];
+            let cross = x0 * y1 - x1 * y0;
+            area += cross;
+            su += (x0 + x1) * cross;
+        }
+        let centroid_u = su / (3.0 * area);
+        let p = h * Vec3::z();
+        assert_relative_eq!(centroid_u - p[0] / p[2], du, epsilon = 1e-4);
+        assert!(du.abs() > 0.01, "a 60-degree tilt shifts the centre measurably: {du}");
+    }
+}

@@ -1,0 +1,20 @@
+//! `avs`: adaptive visual servoing with unknown intrinsics, on real pixels.
+//!
+//! The per-frame data flow, one module per stage:
+//!
+//! ```text
+//!  frame (gray pixels)
+//!    -> target      detection and tracking of O_1..O_4       (pixel points)
+//!    -> vanishing   line families, vanishing points, R_bar   (rotation surrogate)
+//!    -> signals     G_n, g33, alpha_i, e_v, theta_bar u_bar  (what the controller needs)
+//!    -> control     adaptive law (37)-(40), baselines        (camera twist)
+//! ```
+//!
+//! On the side: [`geometry`] (shared math), [`sim`] (true camera, world, oracle, renderer:
+//! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
+//! [`bridge`] (OpenCV, kept at the edge).
+
+pub mod bridge;
+pub mod geometry;
+pub mod scenario;
+pub mod sim;

@@ -1,0 +1,540 @@
+//! Scenario files: TOML, strict. Unknown keys and out-of-range values are errors naming
+//! the key. Every key except the `[camera]` table has a default (see the README).
+
+use crate::geometry::{Pose, Vec3};
+use crate::sim::render::RenderParams;
+use crate::sim::trajectory;
+use crate::bridge::aruco::MarkerError;
+use crate::sim::world::{Layout, Polarity, TargetKind, TargetSpec, World, WorldSpec};
+use crate::sim::TrueCamera;
+use serde::Deserialize;
+use std::path::Path;
+
+/// Built-in scenarios, embedded in the binary: `(name, TOML text)`.
+pub const BUILTIN: &[(&str, &str)] = &[
+    ("default", include_str!("../../assets/scenarios/default.toml")),
+    ("marker", include_str!("../../assets/scenarios/marker.toml")),
+    ("plate", include_str!("../../assets/scenarios/plate.toml")),
+];
+
+/// What can go wrong with a scenario.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// Neither a built-in name nor a readable file.
+    #[error("scenario '{0}': not a built-in scenario ({1}) and not a readable file")]
+    NotFound(String, String),
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, unknown key, missing key or wrong type (the message names the key).
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File or built-in name.
+        origin: String,
+        /// The TOML parser's message, with line and key.
+        message: String,
+    },
+    /// A value out of its range.
+    #[error("{origin}: key '{key}' = {value}: {expected}")]
+    Range {
+        /// File or built-in name.
+        origin: String,
+        /// Dotted key, e.g. `camera.a[0]`.
+        key: String,
+        /// The value found.
+        value: String,
+        /// What is allowed.
+        expected: String,
+    },
+}
+
+/// A whole scenario.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name (defaults to the file stem or built-in name).
+    #[serde(default)]
+    pub name: String,
+    /// Frames per second.
+    #[serde(default = "defaults::fps")]
+    pub fps: f64,
+    /// Duration in seconds.
+    #[serde(default = "defaults::duration")]
+    pub duration_s: f64,
+    /// Seed of everything random (clutter, noise, lighting).
+    #[serde(default = "defaults::seed")]
+    pub seed: u64,
+    /// The true camera (required).
+    pub camera: CameraSection,
+    /// The desired pose.
+    #[serde(default)]
+    pub desired: DesiredSection,
+    /// The initial pose.
+    #[serde(default)]
+    pub initial: InitialSection,
+    /// The target.
+    #[serde(default)]
+    pub target: TargetSection,
+    /// The world around the target.
+    #[serde(default)]
+    pub world: WorldSection,
+    /// Rendering and sensor.
+    #[serde(default)]
+    pub render: RenderSection,
+}
+
+/// `[camera]`: the TRUE camera, `A = [[a1, a2, a4], [0, a3, a5], [0, 0, 1]]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSection {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// `[a1, a2, a3, a4, a5]`.
+    pub a: [f64; 5],
+}
+
+/// `[desired]`: on the target's normal, looking at its centre, then turned.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DesiredSection {
+    /// Distance to the target plane, metres.
+    pub distance_m: f64,
+    /// Rotation vector about the camera's own axes, degrees.
+    pub rotation_deg: [f64; 3],
+}
+
+/// `[initial]`: the camera frame `F` seen from `F*`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialSection {
+    /// Origin of `F` in `F*` coordinates, metres.
+    pub position_m: [f64; 3],
+    /// Rotation vector of `F` relative to `F*`, degrees.
+    pub rotation_deg: [f64; 3],
+}
+
+/// Target kind.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetKindName {
+    /// Four disks at the corners of a square.
+    Disks,
+    /// A square fiducial marker.
+    Marker,
+}
+
+/// Marker dictionaries (OpenCV `aruco` names).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum MarkerDictionary {
+    /// AprilTag 36h11.
+    #[serde(rename = "apriltag_36h11")]
+    AprilTag36h11,
+    /// ArUco 4x4, 50 ids.
+    #[serde(rename = "aruco_4x4_50")]
+    Aruco4x4_50,
+    /// ArUco 6x6, 250 ids.
+    #[serde(rename = "aruco_6x6_250")]
+    Aruco6x6_250,
+}
+
+/// `[target]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetSection {
+    /// `disks` or `marker`.
+    pub kind: TargetKindName,
+    /// Side of the square of the four points, metres.
+    pub side_m: f64,
+    /// Disk radius, metres.
+    pub radius_m: f64,
+    /// `dark` (dark features on a light plate) or `light`.
+    pub polarity: Polarity,
+    /// Distinguishing mark next to `O_1` (disks).
+    pub mark: bool,
+    /// Larger disk at the plate centre (disks).
+    pub center_disk: bool,
+    /// Marker dictionary.
+    pub dictionary: MarkerDictionary,
+    /// Marker id.
+    pub marker_id: u32,
+}
+
+/// `[world]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldSection {
+    /// `alcove` or `plate`.
+    pub layout: Layout,
+    /// How much dimensions, periods and grays vary with the seed, `0..=1`.
+    pub variation: f64,
+}
+
+/// `[render]`.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RenderSection {
+    /// Additive Gaussian noise, gray levels.
+    pub noise_sigma: f64,
+    /// Gaussian PSF sigma, pixels.
+    pub blur_sigma_px: f64,
+    /// Anti-aliasing samples for edge pixels, `1..=1024`.
+    pub samples_per_pixel: u32,
+    /// Distractor density, `0` (none) to `1`.
+    pub clutter: f64,
+    /// Signal-dependent noise, variance per gray level.
+    pub shot_noise: f64,
+    /// Gain.
+    pub gain: f64,
+    /// Offset, gray levels.
+    pub offset: f64,
+    /// Vignetting strength `0..=0.9`.
+    pub vignetting: f64,
+    /// Uneven light amplitude `0..=0.9`.
+    pub uneven_light: f64,
+}
+
+mod defaults {
+    pub fn fps() -> f64 {
+        30.0
+    }
+    pub fn duration() -> f64 {
+        10.0
+    }
+    pub fn seed() -> u64 {
+        1
+    }
+}
+
+impl Default for DesiredSection {
+    fn default() -> Self {
+        Self {
+            distance_m: 1.0,
+            rotation_deg: [0.0; 3],
+        }
+    }
+}
+
+impl Default for InitialSection {
+    fn default() -> Self {
+        Self {
+            position_m: [0.1, -0.08, -0.3],
+            rotation_deg: [10.0, -15.0, 30.0],
+        }
+    }
+}
+
+impl Default for TargetSection {
+    fn default() -> Self {
+        Self {
+            kind: TargetKindName::Disks,
+            side_m: 0.2,
+            radius_m: 0.02,
+            polarity: Polarity::Dark,
+            mark: true,
+            center_disk: false,
+            dictionary: MarkerDictionary::AprilTag36h11,
+            marker_id: 0,
+        }
+    }
+}
+
+impl Default for WorldSection {
+    fn default() -> Self {
+        Self {
+            layout: Layout::Alcove,
+            variation: 0.0,
+        }
+    }
+}
+
+impl Default for RenderSection {
+    fn default() -> Self {
+        Self {
+            noise_sigma: 0.0,
+            blur_sigma_px: 0.0,
+            samples_per_pixel: 16,
+            clutter: 0.3,
+            shot_noise: 0.0,
+            gain: 1.0,
+            offset: 0.0,
+            vignetting: 0.0,
+            uneven_light: 0.0,
+        }
+    }
+}
+
+impl Scenario {
+    /// A built-in name or a path to a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
+        if let Some((name, text)) = BUILTIN.iter().find(|(n, _)| *n == name_or_path) {
+            return Scenario::parse(text, name);
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+            return Err(ScenarioError::NotFound(name_or_path.into(), names.join(", ")));
+        }
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("scenario");
+        let mut s = Scenario::parse_with_origin(&text, &path.display().to_string())?;
+        if s.name.is_empty() {
+            s.name = stem.to_string();
+        }
+        Ok(s)
+    }
+
+    /// Parse TOML text; `name` is the default name and the origin in messages.
+    pub fn parse(text: &str, name: &str) -> Result<Scenario, ScenarioError> {
+        let mut s = Scenario::parse_with_origin(text, name)?;
+        if s.name.is_empty() {
+            s.name = name.to_string();
+        }
+        Ok(s)
+    }
+
+    fn parse_with_origin(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+            origin: origin.to_string(),
+            message: e.to_string().trim().replace('\n', " | "),
+        })?;
+        s.validate(origin)?;
+        Ok(s)
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let range = |key: &str, value: f64, ok: bool, expected: &str| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(ScenarioError::Range {
+                    origin: origin.to_string(),
+                    key: key.to_string(),
+                    value: value.to_string(),
+                    expected: expected.to_string(),
+                })
+            }
+        };
+        range("fps", self.fps, self.fps > 0.0 && self.fps <= 1000.0, "must be in (0, 1000]")?;
+        range(
+            "duration_s",
+            self.duration_s,
+            self.duration_s > 0.0 && self.duration_s <= 3600.0,
+            "must be in (0, 3600]",
+        )?;
+        let c = &self.camera;
+        range("camera.width", c.width as f64, (16..=8192).contains(&c.width), "must be in 16..=8192")?;
+        range("camera.height", c.height as f64, (16..=8192).contains(&c.height), "must be in 16..=8192")?;
+        for (i, &v) in c.a.iter().enumerate() {
+            let key = format!("camera.a[{i}]");
+            match i {
+                0 | 2 => range(&key, v, v > 1.0 && v < 1e5, "focal length must be in (1, 1e5) pixels")?,
+                1 => range(&key, v, v.abs() <= 0.5 * c.a[0].abs(), "skew must satisfy |a2| <= a1 / 2")?,
+                _ => range(&key, v, v.abs() < 1e5, "principal point must be finite and within 1e5 pixels")?,
+            }
+        }
+        let d = &self.desired;
+        range(
+            "desired.distance_m",
+            d.distance_m,
+            d.distance_m > 0.05 && d.distance_m <= 4.0,
+            "must be in (0.05, 4] metres",
+        )?;
+        for (i, &v) in d.rotation_deg.iter().enumerate() {
+            range(&format!("desired.rotation_deg[{i}]"), v, v.abs() <= 80.0, "must be in [-80, 80] degrees")?;
+        }
+        for (i, &v) in self.initial.position_m.iter().enumerate() {
+            range(&format!("initial.position_m[{i}]"), v, v.abs() <= 3.0, "must be in [-3, 3] metres")?;
+        }
+        let rv = Vec3::from(self.initial.rotation_deg);
+        for (i, &v) in self.initial.rotation_deg.iter().enumerate() {
+            range(&format!("initial.rotation_deg[{i}]"), v, v.is_finite(), "must be finite")?;
+        }
+        range("initial.rotation_deg", rv.norm(), rv.norm() <= 179.0, "rotation angle must be at most 179 degrees")?;
+        let t = &self.target;
+        range("target.side_m", t.side_m, t.side_m > 0.01 && t.side_m <= 1.0, "must be in (0.01, 1] metres")?;
+        range(
+            "target.radius_m",
+            t.radius_m,
+            t.radius_m > 0.0 && t.radius_m * 6.0 <= t.side_m,
+            "must be positive and at most side_m / 6",
+        )?;
+        range(
+            "world.variation",
+            self.world.variation,
+            (0.0..=1.0).contains(&self.world.variation),
+            "must be in [0, 1]",
+        )?;
+        let r = &self.render;
+        range("render.noise_sigma", r.noise_sigma, (0.0..=100.0).contains(&r.noise_sigma), "must be in [0, 100]")?;
+        range(
+            "render.blur_sigma_px",
+            r.blur_sigma_px,
+            (0.0..=20.0).contains(&r.blur_sigma_px),
+            "must be in [0, 20]",
+        )?;
+        range(
+            "render.samples_per_pixel",
+            r.samples_per_pixel as f64,
+            (1..=1024).contains(&r.samples_per_pixel),
+            "must be in 1..=1024",
+        )?;
+        range("render.clutter", r.clutter, (0.0..=1.0).contains(&r.clutter), "must be in [0, 1]")?;
+        range("render.shot_noise", r.shot_noise, (0.0..=10.0).contains(&r.shot_noise), "must be in [0, 10]")?;
+        range("render.gain", r.gain, r.gain > 0.0 && r.gain <= 10.0, "must be in (0, 10]")?;
+        range("render.offset", r.offset, r.offset.abs() <= 255.0, "must be in [-255, 255]")?;
+        range("render.vignetting", r.vignetting, (0.0..=0.9).contains(&r.vignetting), "must be in [0, 0.9]")?;
+        range(
+            "render.uneven_light",
+            r.uneven_light,
+            (0.0..=0.9).contains(&r.uneven_light),
+            "must be in [0, 0.9]",
+        )?;
+        // The target must be in front of the camera at the start.
+        let camera_from_desired = self.initial_desired_from_camera().inverse();
+        let half = t.side_m / 2.0;
+        for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)].iter().enumerate() {
+            let world_from_desired = Pose::from_rotation_vector(
+                Vec3::from(d.rotation_deg).map(f64::to_radians),
+                Vec3::new(0.0, 0.0, -d.distance_m),
+            );
+            let p = camera_from_desired.transform_point(&world_from_desired.inverse().transform_point(&Vec3::new(
+                *x, *y, 0.0,
+            )));
+            range(
+                "initial.position_m",
+                p[2],
+                p[2] > 0.02,
+                &format!("target point O_{} is behind the camera at the initial pose (depth {:.3} m)", i + 1, p[2]),
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The true camera. For the simulator, renderer and test oracles only.
+    pub fn true_camera(&self) -> TrueCamera {
+        TrueCamera::new(self.camera.width, self.camera.height, self.camera.a)
+    }
+
+    /// The initial pose `desired_from_camera` of `[initial]`.
+    pub fn initial_desired_from_camera(&self) -> Pose {
+        trajectory::desired_from_camera(self.initial.position_m, self.initial.rotation_deg)
+    }
+
+    /// Number of frames: `round(fps * duration_s)`, at least 1.
+    pub fn frames(&self) -> usize {
+        ((self.fps * self.duration_s).round() as usize).max(1)
+    }
+
+    /// The target of `[target]` (a marker's cells come from OpenCV's dictionary).
+    pub fn target_spec(&self) -> Result<TargetSpec, MarkerError> {
+        let t = &self.target;
+        let kind = match t.kind {
+            TargetKindName::Disks => TargetKind::Disks {
+                radius: t.radius_m,
+                polarity: t.polarity,
+                mark: t.mark,
+                center_disk: t.center_disk,
+            },
+            TargetKindName::Marker => TargetKind::Marker {
+                bits: crate::bridge::aruco::marker_bits(t.dictionary, t.marker_id)?,
+            },
+        };
+        Ok(TargetSpec { side: t.side_m, kind })
+    }
+
+    /// The world of this scenario (the simulator's side).
+    pub fn world(&self) -> Result<World, MarkerError> {
+        let spec = WorldSpec {
+            layout: self.world.layout,
+            clutter: self.render.clutter,
+            variation: self.world.variation,
+            seed: self.seed,
+            desired_distance: self.desired.distance_m,
+            desired_rotation: Vec3::from(self.desired.rotation_deg).map(f64::to_radians),
+        };
+        Ok(World::build(&spec, self.target_spec()?, self.target.polarity))
+    }
+
+    /// Renderer parameters of `[render]`.
+    pub fn render_params(&self) -> RenderParams {
+        let r = &self.render;
+        RenderParams {
+            samples_per_pixel: r.samples_per_pixel,
+            noise_sigma: r.noise_sigma,
+            shot_noise: r.shot_noise,
+            blur_sigma_px: r.blur_sigma_px,
+            gain: r.gain,
+            offset: r.offset,
+            vignetting: r.vignetting,
+            uneven_light: r.uneven_light,
+            seed: self.seed,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "[camera]\nwidth = 640\nheight = 480\na = [800, 0, 800, 320, 240]\n";
+
+    #[test]
+    fn builtins_parse() {
+        for (name, _) in BUILTIN {
+            let s = Scenario::load(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert_eq!(&s.name, name);
+        }
+    }
+
+    #[test]
+    fn minimal_file_takes_defaults() {
+        let s = Scenario::parse(MINIMAL, "minimal").unwrap();
+        assert_eq!(s.fps, 30.0);
+        assert_eq!(s.desired, DesiredSection::default());
+        assert_eq!(s.render.samples_per_pixel, 16);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let e = Scenario::parse(&format!("{MINIMAL}[render]\nnoise = 2\n"), "x").unwrap_err().to_string();
+        assert!(e.contains("noise"), "{e}");
+    }
+
+    #[test]
+    fn missing_camera_is_named() {
+        let e = Scenario::parse("fps = 30\n", "x").unwrap_err().to_string();
+        assert!(e.contains("camera"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let e = Scenario::parse(&format!("fps = \"fast\"\n{MINIMAL}"), "x").unwrap_err().to_string();
+        assert!(e.contains("fps"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_are_named() {
+        let cases = [
+            ("[camera]\nwidth = 640\nheight = 480\na = [-800, 0, 800, 320, 240]\n", "camera.a[0]"),
+            (&format!("duration_s = 0\n{MINIMAL}") as &str, "duration_s"),
+            (&format!("fps = nan\n{MINIMAL}"), "fps"),
+            (&format!("{MINIMAL}[render]\nnoise_sigma = -1\n"), "render.noise_sigma"),
+            (&format!("{MINIMAL}[initial]\nposition_m = [0, 0, 1.5]\n"), "initial.position_m"),
+        ];
+        for (text, key) in cases {
+            let e = Scenario::parse(text, "x").unwrap_err().to_string();
+            assert!(e.contains(key), "expected '{key}' in: {e}");
+        }
+    }
+}

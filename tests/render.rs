@@ -1,0 +1,287 @@
+//! Renderer against exact geometry: disk images, marker corners, anti-aliased edges,
+//! determinism, and nothing drawn from behind the camera.
+
+use avs::geometry::{conic, so3, Mat3, Pose, Vec3};
+use avs::sim::world::{Layout, MarkerBits, Polarity, TargetKind, TargetSpec, World, WorldSpec};
+use avs::sim::{render, RenderParams, TrueCamera};
+use image::GrayImage;
+use rand::{Rng, SeedableRng};
+
+/// Plate and ink gray levels as rendered: albedo `0.9` and `0.08` (as `f32`: 229.49999 and
+/// 20.39999 gray levels), rounded to 8 bits.
+const PLATE: f64 = 229.0;
+const INK: f64 = 20.0;
+
+fn plate_world(kind: TargetKind) -> World {
+    World::build(
+        &WorldSpec {
+            layout: Layout::Plate,
+            clutter: 0.0,
+            variation: 0.0,
+            seed: 3,
+            desired_distance: 1.0,
+            desired_rotation: Vec3::zeros(),
+        },
+        TargetSpec { side: 0.2, kind },
+        Polarity::Dark,
+    )
+}
+
+fn disks(radius: f64) -> TargetKind {
+    TargetKind::Disks {
+        radius,
+        polarity: Polarity::Dark,
+        mark: false,
+        center_disk: false,
+    }
+}
+
+fn exact(spp: u32) -> RenderParams {
+    RenderParams {
+        samples_per_pixel: spp,
+        ..RenderParams::default()
+    }
+}
+
+/// `camera_from_world` looking at the target's centre from `distance`, the plate tilted by
+/// `tilt` about an in-plane axis at angle `tilt_dir`, turned by `roll` about the optical
+/// axis and by small `offset` angles so the target is off-centre.
+fn viewing_pose(distance: f64, tilt: f64, tilt_dir: f64, roll: f64, offset: (f64, f64)) -> Pose {
+    let axis = Vec3::new(tilt_dir.cos(), tilt_dir.sin(), 0.0);
+    let world_from_look = Pose::from_rotation_vector(axis * tilt, Vec3::zeros());
+    let center = world_from_look.transform_point(&Vec3::new(0.0, 0.0, -distance));
+    let z = (-center).normalize();
+    let x0 = world_from_look.rotation * Vec3::x();
+    let x = (x0 - z * z.dot(&x0)).normalize();
+    let y = z.cross(&x);
+    let world_from_camera = Pose::new(Mat3::from_columns(&[x, y, z]), center)
+        * Pose::from_rotation_vector(Vec3::new(offset.0, offset.1, roll), Vec3::zeros());
+    world_from_camera.inverse()
+}
+
+/// Pixel-from-plate homography `A [r1 r2 t]` of the target plane `z = 0`.
+fn image_from_plate(camera: &TrueCamera, camera_from_world: &Pose) -> Mat3 {
+    let r = camera_from_world.rotation;
+    let m = Mat3::from_columns(&[
+        r.column(0).into_owned(),
+        r.column(1).into_owned(),
+        camera_from_world.translation,
+    ]);
+    camera.true_intrinsics().matrix() * m
+}
+
+/// Coverage-weighted moments `[sum w, sum w u, sum w v, sum w u^2, sum w v^2, sum w u v]` of
+/// dark ink over the pixels whose centres map (through `image_from_plate^-1`) into the
+/// plate-space window `keep(x, y)`: the window stays on the plate, away from its edge.
+fn ink_moments(img: &GrayImage, image_from_plate: &Mat3, keep: impl Fn(f64, f64) -> bool) -> [f64; 6] {
+    let plate_from_image = image_from_plate.try_inverse().unwrap();
+    let mut m = [0.0; 6];
+    for (u, v, px) in img.enumerate_pixels() {
+        let q = plate_from_image * Vec3::new(u as f64, v as f64, 1.0);
+        if q[2].abs() < 1e-12 || !keep(q[0] / q[2], q[1] / q[2]) {
+            continue;
+        }
+        let w = (PLATE - px[0] as f64) / (PLATE - INK);
+        let (x, y) = (u as f64, v as f64);
+        for (k, t) in [1.0, x, y, x * x, y * y, x * y].iter().enumerate() {
+            m[k] += w * t;
+        }
+    }
+    m
+}
+
+#[test]
+fn disk_centroids_match_the_exact_ellipse_centres() {
+    let camera = TrueCamera::new(640, 480, [700.0, 3.0, 690.0, 322.0, 236.0]);
+    let world = plate_world(disks(0.02));
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(20);
+    let (mut worst, mut largest_shift, mut checked) = (0.0f64, 0.0f64, 0);
+    for _ in 0..12 {
+        let pose = viewing_pose(
+            rng.gen_range(0.5..1.6),
+            rng.gen_range(0.0..60f64.to_radians()),
+            rng.gen_range(0.0..6.28),
+            rng.gen_range(-3.1..3.1),
+            (rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05)),
+        );
+        let img = render(&world, &camera, &pose, &exact(256), 0);
+        let h = image_from_plate(&camera, &pose);
+        for i in 0..4 {
+            let o = world.target.point(i);
+            let e = conic::ellipse_center(&h, (o[0], o[1]), 0.02).unwrap();
+            let (du, dv) = conic::ellipse_center_shift(&h, (o[0], o[1]), 0.02).unwrap();
+            largest_shift = largest_shift.max(du.hypot(dv));
+            // A plate-space window around the disk (radius 0.02 m, margin to the plate edge 0.03 m).
+            let m = ink_moments(&img, &h, |x, y| (x - o[0]).hypot(y - o[1]) < 0.027);
+            let (cu, cv) = (m[1] / m[0], m[2] / m[0]);
+            let err = (cu - e.u).hypot(cv - e.v);
+            worst = worst.max(err);
+            checked += 1;
+            assert!(
+                err < 0.02,
+                "disk {i}: centroid ({cu:.4}, {cv:.4}) vs ellipse centre ({:.4}, {:.4}): {err:.4} px",
+                e.u,
+                e.v
+            );
+        }
+    }
+    eprintln!("{checked} disks: worst centroid error {worst:.4} px; largest perspective shift {largest_shift:.4} px");
+    assert!(largest_shift > 0.02, "the poses must include tilts where the ellipse bias matters");
+}
+
+/// Exact area, centroid and second central moments of a simple polygon (Green's theorem).
+fn polygon_moments(p: &[(f64, f64)]) -> [f64; 6] {
+    let (mut a, mut cx, mut cy, mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..p.len() {
+        let (x0, y0) = p[i];
+        let (x1, y1) = p[(i + 1) % p.len()];
+        let c = x0 * y1 - x1 * y0;
+        a += c / 2.0;
+        cx += (x0 + x1) * c / 6.0;
+        cy += (y0 + y1) * c / 6.0;
+        sxx += (x0 * x0 + x0 * x1 + x1 * x1) * c / 12.0;
+        syy += (y0 * y0 + y0 * y1 + y1 * y1) * c / 12.0;
+        sxy += (x0 * y1 + 2.0 * x0 * y0 + 2.0 * x1 * y1 + x1 * y0) * c / 24.0;
+    }
+    let (mx, my) = (cx / a, cy / a);
+    [a.abs(), mx, my, sxx / a - mx * mx, syy / a - my * my, sxy / a - mx * my]
+}
+
+#[test]
+fn marker_corners_bound_exactly_the_projected_square() {
+    // A marker whose cells are all black: its image is the quadrilateral of the projected
+    // corners O_1..O_4, so area, centroid and second moments pin the corners down.
+    let kind = TargetKind::Marker {
+        bits: MarkerBits {
+            cells: 8,
+            black: vec![true; 64],
+        },
+    };
+    let camera = TrueCamera::new(640, 480, [650.0, 0.0, 660.0, 318.0, 244.0]);
+    let world = plate_world(kind);
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(21);
+    for _ in 0..8 {
+        let pose = viewing_pose(
+            rng.gen_range(0.6..1.4),
+            rng.gen_range(0.0..55f64.to_radians()),
+            rng.gen_range(0.0..6.28),
+            rng.gen_range(-3.1..3.1),
+            (0.0, 0.0),
+        );
+        let img = render(&world, &camera, &pose, &exact(256), 0);
+        let corners: Vec<(f64, f64)> = (0..4)
+            .map(|i| {
+                let p = camera.project(&pose.transform_point(&world.target.point(i))).unwrap();
+                (p.u, p.v)
+            })
+            .collect();
+        let exact = polygon_moments(&corners);
+        // Ink coverage over the square and half its white quiet zone (one cell, side / 8).
+        let h = image_from_plate(&camera, &pose);
+        let reach = 0.1 + 0.2 / 16.0;
+        let m = ink_moments(&img, &h, |x, y| x.abs() < reach && y.abs() < reach);
+        let (mu, mv) = (m[1] / m[0], m[2] / m[0]);
+        let measured = [m[0], mu, mv, m[3] / m[0] - mu * mu, m[4] / m[0] - mv * mv, m[5] / m[0] - mu * mv];
+        assert!((measured[0] - exact[0]).abs() / exact[0] < 5e-4, "area {} vs {}", measured[0], exact[0]);
+        assert!((measured[1] - exact[1]).abs() < 0.02, "centroid u {} vs {}", measured[1], exact[1]);
+        assert!((measured[2] - exact[2]).abs() < 0.02, "centroid v {} vs {}", measured[2], exact[2]);
+        let scale = exact[3].abs().max(exact[4].abs());
+        for k in 3..6 {
+            assert!(
+                (measured[k] - exact[k]).abs() / scale < 1e-3,
+                "moment {k}: {} vs {}",
+                measured[k],
+                exact[k]
+            );
+        }
+    }
+}
+
+#[test]
+fn anti_aliased_edge_pixels_hold_the_covered_fraction() {
+    // Fronto-parallel plate: its left edge is a vertical line at a known sub-pixel column.
+    let camera = TrueCamera::new(320, 240, [400.0, 0.0, 400.0, 160.3, 120.0]);
+    let world = plate_world(disks(0.02));
+    let pose = Pose::new(Mat3::identity(), Vec3::new(0.0, 0.0, 1.0));
+    let img = render(&world, &camera, &pose, &exact(1024), 0);
+    let half = world.target.plate_half();
+    let edge_u = 160.3 - 400.0 * half;
+    let col = edge_u.round() as u32;
+    // Pixel `col` covers [col - 0.5, col + 0.5]; the plate lies right of the edge.
+    let covered = (col as f64 + 0.5 - edge_u).clamp(0.0, 1.0);
+    let expected = 0.5 * 255.0 * (1.0 - covered) + 0.9 * 255.0 * covered;
+    let got = img.get_pixel(col, 120)[0] as f64;
+    assert!(
+        (got - expected).abs() <= 1.0,
+        "edge pixel {got} vs {expected:.2} (coverage {covered:.3})"
+    );
+}
+
+#[test]
+fn same_seed_same_frame_gives_identical_pixels() {
+    let camera = TrueCamera::new(320, 240, [400.0, 0.0, 400.0, 160.0, 120.0]);
+    let world = World::build(
+        &WorldSpec {
+            layout: Layout::Alcove,
+            clutter: 0.5,
+            variation: 0.5,
+            seed: 9,
+            desired_distance: 1.0,
+            desired_rotation: Vec3::zeros(),
+        },
+        TargetSpec {
+            side: 0.2,
+            kind: disks(0.02),
+        },
+        Polarity::Dark,
+    );
+    let params = RenderParams {
+        noise_sigma: 2.0,
+        shot_noise: 0.1,
+        blur_sigma_px: 0.8,
+        uneven_light: 0.3,
+        vignetting: 0.2,
+        seed: 5,
+        ..RenderParams::default()
+    };
+    let pose = world.desired_from_world;
+    let a = render(&world, &camera, &pose, &params, 3);
+    let b = render(&world, &camera, &pose, &params, 3);
+    assert_eq!(a.as_raw(), b.as_raw());
+    let c = render(&world, &camera, &pose, &params, 4);
+    assert_ne!(a.as_raw(), c.as_raw(), "another frame gets another noise realization");
+}
+
+#[test]
+fn nothing_behind_the_camera_is_drawn() {
+    let camera = TrueCamera::new(320, 240, [300.0, 0.0, 300.0, 160.0, 120.0]);
+    let world = plate_world(disks(0.02));
+    let sky = (world.sky as f64 * 255.0).round() as u8;
+    // Facing away from the plate, 0.3 m in front of it.
+    let away = Pose::new(
+        so3::exp(&Vec3::new(0.0, std::f64::consts::PI, 0.0)),
+        Vec3::new(0.0, 0.0, -0.3),
+    )
+    .inverse();
+    let img = render(&world, &camera, &away, &exact(16), 0);
+    assert!(img.pixels().all(|p| p[0] == sky), "a blank sky behind the camera has no stray pixels");
+
+    // The plate crossing the camera's plane: 5 cm in front of the plate, looking along world
+    // +x, camera x = world -z. Pixels left of the principal point look towards world +z
+    // (where the plate is); the right half looks away and must be pure sky.
+    let world_from_camera = Pose::new(
+        Mat3::from_columns(&[Vec3::new(0.0, 0.0, -1.0), Vec3::y(), Vec3::x()]),
+        Vec3::new(0.0, 0.0, -0.05),
+    );
+    let img = render(&world, &camera, &world_from_camera.inverse(), &exact(16), 0);
+    for (u, _, p) in img.enumerate_pixels() {
+        if u as f64 > 160.5 {
+            assert_eq!(p[0], sky, "column {u} looks away from the plate");
+        }
+    }
+    let plate_pixels = img
+        .enumerate_pixels()
+        .filter(|(u, _, p)| (*u as f64) < 159.5 && p[0] != sky)
+        .count();
+    assert!(plate_pixels > 1000, "the part of the plate in front is drawn ({plate_pixels} px)");
+}
