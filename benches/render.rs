@@ -28,7 +28,10 @@ fn bench_render(c: &mut Criterion) {
     stages.bench_function("radiance/spp16", |b| {
         b.iter(|| avs::sim::render::raster::radiance(&world, &camera, &start, &params))
     });
-    let no_aa = avs::sim::RenderParams { samples_per_pixel: 1, ..params };
+    let no_aa = avs::sim::RenderParams {
+        samples_per_pixel: 1,
+        ..params
+    };
     stages.bench_function("radiance/spp1", |b| {
         b.iter(|| avs::sim::render::raster::radiance(&world, &camera, &start, &no_aa))
     });

@@ -100,7 +100,7 @@ fn disk_centroids_match_the_exact_ellipse_centres() {
         let pose = viewing_pose(
             rng.gen_range(0.5..1.6),
             rng.gen_range(0.0..60f64.to_radians()),
-            rng.gen_range(0.0..6.28),
+            rng.gen_range(0.0..std::f64::consts::TAU),
             rng.gen_range(-3.1..3.1),
             (rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05)),
         );
@@ -126,7 +126,10 @@ fn disk_centroids_match_the_exact_ellipse_centres() {
         }
     }
     eprintln!("{checked} disks: worst centroid error {worst:.4} px; largest perspective shift {largest_shift:.4} px");
-    assert!(largest_shift > 0.02, "the poses must include tilts where the ellipse bias matters");
+    assert!(
+        largest_shift > 0.02,
+        "the poses must include tilts where the ellipse bias matters"
+    );
 }
 
 /// Exact area, centroid and second central moments of a simple polygon (Green's theorem).
@@ -164,7 +167,7 @@ fn marker_corners_bound_exactly_the_projected_square() {
         let pose = viewing_pose(
             rng.gen_range(0.6..1.4),
             rng.gen_range(0.0..55f64.to_radians()),
-            rng.gen_range(0.0..6.28),
+            rng.gen_range(0.0..std::f64::consts::TAU),
             rng.gen_range(-3.1..3.1),
             (0.0, 0.0),
         );
@@ -181,10 +184,32 @@ fn marker_corners_bound_exactly_the_projected_square() {
         let reach = 0.1 + 0.2 / 16.0;
         let m = ink_moments(&img, &h, |x, y| x.abs() < reach && y.abs() < reach);
         let (mu, mv) = (m[1] / m[0], m[2] / m[0]);
-        let measured = [m[0], mu, mv, m[3] / m[0] - mu * mu, m[4] / m[0] - mv * mv, m[5] / m[0] - mu * mv];
-        assert!((measured[0] - exact[0]).abs() / exact[0] < 5e-4, "area {} vs {}", measured[0], exact[0]);
-        assert!((measured[1] - exact[1]).abs() < 0.02, "centroid u {} vs {}", measured[1], exact[1]);
-        assert!((measured[2] - exact[2]).abs() < 0.02, "centroid v {} vs {}", measured[2], exact[2]);
+        let measured = [
+            m[0],
+            mu,
+            mv,
+            m[3] / m[0] - mu * mu,
+            m[4] / m[0] - mv * mv,
+            m[5] / m[0] - mu * mv,
+        ];
+        assert!(
+            (measured[0] - exact[0]).abs() / exact[0] < 5e-4,
+            "area {} vs {}",
+            measured[0],
+            exact[0]
+        );
+        assert!(
+            (measured[1] - exact[1]).abs() < 0.02,
+            "centroid u {} vs {}",
+            measured[1],
+            exact[1]
+        );
+        assert!(
+            (measured[2] - exact[2]).abs() < 0.02,
+            "centroid v {} vs {}",
+            measured[2],
+            exact[2]
+        );
         let scale = exact[3].abs().max(exact[4].abs());
         for k in 3..6 {
             assert!(
@@ -264,7 +289,10 @@ fn nothing_behind_the_camera_is_drawn() {
     )
     .inverse();
     let img = render(&world, &camera, &away, &exact(16), 0);
-    assert!(img.pixels().all(|p| p[0] == sky), "a blank sky behind the camera has no stray pixels");
+    assert!(
+        img.pixels().all(|p| p[0] == sky),
+        "a blank sky behind the camera has no stray pixels"
+    );
 
     // The plate crossing the camera's plane: 5 cm in front of the plate, looking along world
     // +x, camera x = world -z. Pixels left of the principal point look towards world +z
@@ -283,5 +311,8 @@ fn nothing_behind_the_camera_is_drawn() {
         .enumerate_pixels()
         .filter(|(u, _, p)| (*u as f64) < 159.5 && p[0] != sky)
         .count();
-    assert!(plate_pixels > 1000, "the part of the plate in front is drawn ({plate_pixels} px)");
+    assert!(
+        plate_pixels > 1000,
+        "the part of the plate in front is drawn ({plate_pixels} px)"
+    );
 }

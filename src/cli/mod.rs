@@ -27,10 +27,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Scenarios => {
             for (name, text) in avs::scenario::BUILTIN {
-                let summary = text
-                    .lines()
-                    .find_map(|l| l.strip_prefix("# "))
-                    .unwrap_or("");
+                let summary = text.lines().find_map(|l| l.strip_prefix("# ")).unwrap_or("");
                 println!("{name:<12} {summary}");
             }
             Ok(())

@@ -93,8 +93,11 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         "a": camera.true_intrinsics().a,
         "note": "the TRUE camera, for evaluation only; the pipeline never reads it",
     });
-    std::fs::write(args.out.join("camera.json"), serde_json::to_string_pretty(&camera_json)?)
-        .with_context(|| format!("cannot write {}", args.out.join("camera.json").display()))?;
+    std::fs::write(
+        args.out.join("camera.json"),
+        serde_json::to_string_pretty(&camera_json)?,
+    )
+    .with_context(|| format!("cannot write {}", args.out.join("camera.json").display()))?;
     let desired = render(&world, &camera, &world.desired_from_world, &params, u64::MAX);
     save_png(&desired, &args.out.join("desired.png"))?;
     let truth_path = args.out.join("truth.csv");

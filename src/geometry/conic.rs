@@ -12,7 +12,17 @@ use super::{Mat3, PixelPoint, Vec3};
 /// The image conic of the circle (`centre`, `radius`) in plane coordinates under `image_from_plane`.
 pub fn image_conic(image_from_plane: &Mat3, center: (f64, f64), radius: f64) -> Option<Mat3> {
     let (cx, cy) = center;
-    let c = Mat3::new(1.0, 0.0, -cx, 0.0, 1.0, -cy, -cx, -cy, cx * cx + cy * cy - radius * radius);
+    let c = Mat3::new(
+        1.0,
+        0.0,
+        -cx,
+        0.0,
+        1.0,
+        -cy,
+        -cx,
+        -cy,
+        cx * cx + cy * cy - radius * radius,
+    );
     let h_inv = image_from_plane.try_inverse()?;
     Some(h_inv.transpose() * c * h_inv)
 }

@@ -62,10 +62,7 @@ impl Pose {
 
     /// From a rotation matrix and a translation.
     pub fn new(rotation: Mat3, translation: Vec3) -> Self {
-        Self {
-            rotation,
-            translation,
-        }
+        Self { rotation, translation }
     }
 
     /// From a rotation vector (radians) and a translation.

@@ -68,24 +68,16 @@ pub fn angle_axis(r: &Mat3) -> AngleAxis {
     let cos_t = ((r.trace() - 1.0) * 0.5).clamp(-1.0, 1.0);
     let theta = sin_t.atan2(cos_t);
     if sin_t == 0.0 && cos_t > 0.0 {
-        return AngleAxis {
-            theta,
-            axis: Vec3::z(),
-        };
+        return AngleAxis { theta, axis: Vec3::z() };
     }
     if cos_t > -0.5 {
         // Far enough from pi: the skew part gives the axis to full precision.
-        return AngleAxis {
-            theta,
-            axis: s / sin_t,
-        };
+        return AngleAxis { theta, axis: s / sin_t };
     }
     // Near pi: u u^T = (sym(R) - cos I) / (1 - cos). Largest diagonal column is best conditioned.
     let sym = (r + r.transpose()) * 0.5;
     let uut = (sym - Mat3::identity() * cos_t) / (1.0 - cos_t);
-    let k = (0..3)
-        .max_by(|&i, &j| uut[(i, i)].total_cmp(&uut[(j, j)]))
-        .unwrap_or(0);
+    let k = (0..3).max_by(|&i, &j| uut[(i, i)].total_cmp(&uut[(j, j)])).unwrap_or(0);
     let mut axis: Vec3 = uut.column(k).into_owned() / uut[(k, k)].max(1e-300).sqrt();
     axis /= axis.norm();
     if axis.dot(&s) < 0.0 {

@@ -1,10 +1,10 @@
 //! Scenario files: TOML, strict. Unknown keys and out-of-range values are errors naming
 //! the key. Every key except the `[camera]` table has a default (see the README).
 
+use crate::bridge::aruco::MarkerError;
 use crate::geometry::{Pose, Vec3};
 use crate::sim::render::RenderParams;
 use crate::sim::trajectory;
-use crate::bridge::aruco::MarkerError;
 use crate::sim::world::{Layout, Polarity, TargetKind, TargetSpec, World, WorldSpec};
 use crate::sim::TrueCamera;
 use serde::Deserialize;
@@ -325,7 +325,12 @@ impl Scenario {
                 })
             }
         };
-        range("fps", self.fps, self.fps > 0.0 && self.fps <= 1000.0, "must be in (0, 1000]")?;
+        range(
+            "fps",
+            self.fps,
+            self.fps > 0.0 && self.fps <= 1000.0,
+            "must be in (0, 1000]",
+        )?;
         range(
             "duration_s",
             self.duration_s,
@@ -333,14 +338,34 @@ impl Scenario {
             "must be in (0, 3600]",
         )?;
         let c = &self.camera;
-        range("camera.width", c.width as f64, (16..=8192).contains(&c.width), "must be in 16..=8192")?;
-        range("camera.height", c.height as f64, (16..=8192).contains(&c.height), "must be in 16..=8192")?;
+        range(
+            "camera.width",
+            c.width as f64,
+            (16..=8192).contains(&c.width),
+            "must be in 16..=8192",
+        )?;
+        range(
+            "camera.height",
+            c.height as f64,
+            (16..=8192).contains(&c.height),
+            "must be in 16..=8192",
+        )?;
         for (i, &v) in c.a.iter().enumerate() {
             let key = format!("camera.a[{i}]");
             match i {
                 0 | 2 => range(&key, v, v > 1.0 && v < 1e5, "focal length must be in (1, 1e5) pixels")?,
-                1 => range(&key, v, v.abs() <= 0.5 * c.a[0].abs(), "skew must satisfy |a2| <= a1 / 2")?,
-                _ => range(&key, v, v.abs() < 1e5, "principal point must be finite and within 1e5 pixels")?,
+                1 => range(
+                    &key,
+                    v,
+                    v.abs() <= 0.5 * c.a[0].abs(),
+                    "skew must satisfy |a2| <= a1 / 2",
+                )?,
+                _ => range(
+                    &key,
+                    v,
+                    v.abs() < 1e5,
+                    "principal point must be finite and within 1e5 pixels",
+                )?,
             }
         }
         let d = &self.desired;
@@ -351,18 +376,43 @@ impl Scenario {
             "must be in (0.05, 4] metres",
         )?;
         for (i, &v) in d.rotation_deg.iter().enumerate() {
-            range(&format!("desired.rotation_deg[{i}]"), v, v.abs() <= 80.0, "must be in [-80, 80] degrees")?;
+            range(
+                &format!("desired.rotation_deg[{i}]"),
+                v,
+                v.abs() <= 80.0,
+                "must be in [-80, 80] degrees",
+            )?;
         }
         for (i, &v) in self.initial.position_m.iter().enumerate() {
-            range(&format!("initial.position_m[{i}]"), v, v.abs() <= 3.0, "must be in [-3, 3] metres")?;
+            range(
+                &format!("initial.position_m[{i}]"),
+                v,
+                v.abs() <= 3.0,
+                "must be in [-3, 3] metres",
+            )?;
         }
         let rv = Vec3::from(self.initial.rotation_deg);
         for (i, &v) in self.initial.rotation_deg.iter().enumerate() {
-            range(&format!("initial.rotation_deg[{i}]"), v, v.is_finite(), "must be finite")?;
+            range(
+                &format!("initial.rotation_deg[{i}]"),
+                v,
+                v.is_finite(),
+                "must be finite",
+            )?;
         }
-        range("initial.rotation_deg", rv.norm(), rv.norm() <= 179.0, "rotation angle must be at most 179 degrees")?;
+        range(
+            "initial.rotation_deg",
+            rv.norm(),
+            rv.norm() <= 179.0,
+            "rotation angle must be at most 179 degrees",
+        )?;
         let t = &self.target;
-        range("target.side_m", t.side_m, t.side_m > 0.01 && t.side_m <= 1.0, "must be in (0.01, 1] metres")?;
+        range(
+            "target.side_m",
+            t.side_m,
+            t.side_m > 0.01 && t.side_m <= 1.0,
+            "must be in (0.01, 1] metres",
+        )?;
         range(
             "target.radius_m",
             t.radius_m,
@@ -376,7 +426,12 @@ impl Scenario {
             "must be in [0, 1]",
         )?;
         let r = &self.render;
-        range("render.noise_sigma", r.noise_sigma, (0.0..=100.0).contains(&r.noise_sigma), "must be in [0, 100]")?;
+        range(
+            "render.noise_sigma",
+            r.noise_sigma,
+            (0.0..=100.0).contains(&r.noise_sigma),
+            "must be in [0, 100]",
+        )?;
         range(
             "render.blur_sigma_px",
             r.blur_sigma_px,
@@ -389,11 +444,36 @@ impl Scenario {
             (1..=1024).contains(&r.samples_per_pixel),
             "must be in 1..=1024",
         )?;
-        range("render.clutter", r.clutter, (0.0..=1.0).contains(&r.clutter), "must be in [0, 1]")?;
-        range("render.shot_noise", r.shot_noise, (0.0..=10.0).contains(&r.shot_noise), "must be in [0, 10]")?;
-        range("render.gain", r.gain, r.gain > 0.0 && r.gain <= 10.0, "must be in (0, 10]")?;
-        range("render.offset", r.offset, r.offset.abs() <= 255.0, "must be in [-255, 255]")?;
-        range("render.vignetting", r.vignetting, (0.0..=0.9).contains(&r.vignetting), "must be in [0, 0.9]")?;
+        range(
+            "render.clutter",
+            r.clutter,
+            (0.0..=1.0).contains(&r.clutter),
+            "must be in [0, 1]",
+        )?;
+        range(
+            "render.shot_noise",
+            r.shot_noise,
+            (0.0..=10.0).contains(&r.shot_noise),
+            "must be in [0, 10]",
+        )?;
+        range(
+            "render.gain",
+            r.gain,
+            r.gain > 0.0 && r.gain <= 10.0,
+            "must be in (0, 10]",
+        )?;
+        range(
+            "render.offset",
+            r.offset,
+            r.offset.abs() <= 255.0,
+            "must be in [-255, 255]",
+        )?;
+        range(
+            "render.vignetting",
+            r.vignetting,
+            (0.0..=0.9).contains(&r.vignetting),
+            "must be in [0, 0.9]",
+        )?;
         range(
             "render.uneven_light",
             r.uneven_light,
@@ -403,19 +483,25 @@ impl Scenario {
         // The target must be in front of the camera at the start.
         let camera_from_desired = self.initial_desired_from_camera().inverse();
         let half = t.side_m / 2.0;
-        for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)].iter().enumerate() {
+        for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)]
+            .iter()
+            .enumerate()
+        {
             let world_from_desired = Pose::from_rotation_vector(
                 Vec3::from(d.rotation_deg).map(f64::to_radians),
                 Vec3::new(0.0, 0.0, -d.distance_m),
             );
-            let p = camera_from_desired.transform_point(&world_from_desired.inverse().transform_point(&Vec3::new(
-                *x, *y, 0.0,
-            )));
+            let p = camera_from_desired
+                .transform_point(&world_from_desired.inverse().transform_point(&Vec3::new(*x, *y, 0.0)));
             range(
                 "initial.position_m",
                 p[2],
                 p[2] > 0.02,
-                &format!("target point O_{} is behind the camera at the initial pose (depth {:.3} m)", i + 1, p[2]),
+                &format!(
+                    "target point O_{} is behind the camera at the initial pose (depth {:.3} m)",
+                    i + 1,
+                    p[2]
+                ),
             )?;
         }
         Ok(())
@@ -507,7 +593,9 @@ mod tests {
 
     #[test]
     fn unknown_key_is_named() {
-        let e = Scenario::parse(&format!("{MINIMAL}[render]\nnoise = 2\n"), "x").unwrap_err().to_string();
+        let e = Scenario::parse(&format!("{MINIMAL}[render]\nnoise = 2\n"), "x")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("noise"), "{e}");
     }
 
@@ -519,18 +607,26 @@ mod tests {
 
     #[test]
     fn wrong_type_is_named() {
-        let e = Scenario::parse(&format!("fps = \"fast\"\n{MINIMAL}"), "x").unwrap_err().to_string();
+        let e = Scenario::parse(&format!("fps = \"fast\"\n{MINIMAL}"), "x")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("fps"), "{e}");
     }
 
     #[test]
     fn out_of_range_values_are_named() {
         let cases = [
-            ("[camera]\nwidth = 640\nheight = 480\na = [-800, 0, 800, 320, 240]\n", "camera.a[0]"),
+            (
+                "[camera]\nwidth = 640\nheight = 480\na = [-800, 0, 800, 320, 240]\n",
+                "camera.a[0]",
+            ),
             (&format!("duration_s = 0\n{MINIMAL}") as &str, "duration_s"),
             (&format!("fps = nan\n{MINIMAL}"), "fps"),
             (&format!("{MINIMAL}[render]\nnoise_sigma = -1\n"), "render.noise_sigma"),
-            (&format!("{MINIMAL}[initial]\nposition_m = [0, 0, 1.5]\n"), "initial.position_m"),
+            (
+                &format!("{MINIMAL}[initial]\nposition_m = [0, 0, 1.5]\n"),
+                "initial.position_m",
+            ),
         ];
         for (text, key) in cases {
             let e = Scenario::parse(text, "x").unwrap_err().to_string();

@@ -132,13 +132,37 @@ pub struct ControllerTruth {
 
 /// Monomials of `Y_1`, in order.
 pub const PHI1_TERMS: [&str; 15] = [
-    "w1", "w2", "w3", "u w3", "v w3", "u w2", "v w2", "u^2 w2", "u v w2", "u w1", "v w1", "u v w1",
-    "alpha vc2", "alpha u vc3", "alpha vc3",
+    "w1",
+    "w2",
+    "w3",
+    "u w3",
+    "v w3",
+    "u w2",
+    "v w2",
+    "u^2 w2",
+    "u v w2",
+    "u w1",
+    "v w1",
+    "u v w1",
+    "alpha vc2",
+    "alpha u vc3",
+    "alpha vc3",
 ];
 /// Monomials of `Y_2`, in order.
 pub const PHI2_TERMS: [&str; 13] = [
-    "w1", "u w3", "v w3", "w3", "u w2", "v w2", "w2", "u v w2", "v^2 w2", "v w1", "v^2 w1",
-    "alpha v vc3", "alpha vc3",
+    "w1",
+    "u w3",
+    "v w3",
+    "w3",
+    "u w2",
+    "v w2",
+    "w2",
+    "u v w2",
+    "v^2 w2",
+    "v w1",
+    "v^2 w1",
+    "alpha v vc3",
+    "alpha vc3",
 ];
 /// Monomials of `Y_3`, in order.
 pub const PHI3_TERMS: [&str; 5] = ["u w2", "v w2", "w2", "v w1", "w1"];
@@ -246,7 +270,11 @@ mod tests {
         for i in 0..4 {
             assert_relative_eq!(t.alpha[i], 1.2 / 1.5, epsilon = 1e-12);
         }
-        assert_relative_eq!(t.h, Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.25), epsilon = 1e-12);
+        assert_relative_eq!(
+            t.h,
+            Mat3::new(1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.25),
+            epsilon = 1e-12
+        );
         // G = A H A^-1 has g33 = 1.25; the points shrink towards the principal point by 0.8.
         assert_relative_eq!(t.g33, 1.25, epsilon = 1e-12);
         let a = camera().true_intrinsics().a;

@@ -71,7 +71,12 @@ pub fn read_poses(path: &Path) -> Result<Vec<TimedPose>, PosesError> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let header: Vec<String> = match lines.next() {
         Some((_, h)) => h.split(',').map(|s| s.trim().to_string()).collect(),
-        None => return Err(parse_err(1, "empty file, expected header t,x,y,z,rx_deg,ry_deg,rz_deg".into())),
+        None => {
+            return Err(parse_err(
+                1,
+                "empty file, expected header t,x,y,z,rx_deg,ry_deg,rz_deg".into(),
+            ))
+        }
     };
     let expected = ["t", "x", "y", "z", "rx_deg", "ry_deg", "rz_deg"];
     if header != expected {

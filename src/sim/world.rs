@@ -419,7 +419,7 @@ impl World {
             so3::exp(&spec.desired_rotation),
             Vec3::new(0.0, 0.0, -spec.desired_distance),
         );
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed ^ 0x5eed_0f_a11);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed ^ 0x0005_eed0_fa11);
         let var = spec.variation;
         let mut jitter = |x: f64, rel: f64| x * (1.0 + var * rel * rng.gen_range(-1.0..1.0));
         let (plate, ink) = match polarity {
@@ -472,7 +472,12 @@ impl World {
                 "alcove-back",
                 Vec3::new(-w, -ceil, back),
                 Vec3::new(w, floor, back),
-                Pattern::stripes(jitter(0.16, 0.2), std::f64::consts::FRAC_PI_2, wall_gray, wall_gray * 0.82),
+                Pattern::stripes(
+                    jitter(0.16, 0.2),
+                    std::f64::consts::FRAC_PI_2,
+                    wall_gray,
+                    wall_gray * 0.82,
+                ),
                 clutter(1, 0.07),
             ));
             surfaces.push(rect(
@@ -515,7 +520,8 @@ impl World {
                 clutter: None,
             });
             let (rx, ry, rz0, rz1) = (3.0, (-2.0, 1.2), -5.0, front);
-            let mut panel = |period: f64, edge_angle: f64| Pattern::stripes(jitter(period, 0.2), edge_angle, g(0.55), g(0.68));
+            let mut panel =
+                |period: f64, edge_angle: f64| Pattern::stripes(jitter(period, 0.2), edge_angle, g(0.55), g(0.68));
             let vertical = panel(0.12, std::f64::consts::FRAC_PI_2);
             let horizontal = panel(0.1, 0.0);
             surfaces.push(rect(

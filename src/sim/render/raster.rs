@@ -254,7 +254,11 @@ impl LightField {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ 0x11647);
         let mut wave = |weight: f64| {
-            let dir = Vec3::new(rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0));
+            let dir = Vec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
             let k = dir.normalize() * (2.0 * std::f64::consts::PI / rng.gen_range(0.8..1.6));
             (k, rng.gen_range(0.0..6.3), weight)
         };

@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# Install what avs needs on Debian 12, idempotently and quietly: OpenCV 4.6 with
+# contrib (aruco, ximgproc), clang/libclang for the opencv crate's binding generator,
+# and Xvfb for window tests. Packages already present are not touched.
+set -euo pipefail
+packages=(libopencv-dev clang libclang-dev xvfb)
+missing=()
+for p in "${packages[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing ${missing[*]} (about a minute)" >&2
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+command -v cargo >/dev/null || { echo "setup: cargo not found; install Rust (rustup) first" >&2; exit 1; }
+rustup component list --installed 2>/dev/null | grep -q clippy || rustup component add clippy rustfmt >/dev/null 2>&1 || true
