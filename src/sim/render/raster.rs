@@ -194,8 +194,11 @@ pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, pa
     out.par_chunks_mut(w * TILE).enumerate().for_each(|(band, rows)| {
         let r0 = band * TILE;
         let th = rows.len() / w;
+        let stride = w + 1;
         let mut candidates = Vec::with_capacity(scene.prepared.len());
-        let mut corners: Vec<(Albedo, f32)> = Vec::with_capacity((TILE + 1) * (TILE + 1));
+        // The band's corner lattice, (th + 1) x (w + 1); a corner on a tile boundary lies in
+        // both tiles' (closed) frusta, so either tile's candidate list is right for it.
+        let mut corners: Vec<(Albedo, f32)> = vec![(0.0, 1.0); (th + 1) * stride];
         for c0 in (0..w).step_by(TILE) {
             let tw = TILE.min(w - c0);
             scene.candidates(
@@ -205,20 +208,20 @@ pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, pa
                 (r0 + th) as f64 - 0.5,
                 &mut candidates,
             );
-            corners.clear();
+            let first = if c0 == 0 { 0 } else { c0 + 1 };
             for j in 0..=th {
-                for i in 0..=tw {
-                    let (u, v) = ((c0 + i) as f64 - 0.5, (r0 + j) as f64 - 0.5);
+                for i in first..=c0 + tw {
+                    let (u, v) = (i as f64 - 0.5, (r0 + j) as f64 - 0.5);
                     let s = scene.sample_among(u, v, &candidates);
-                    corners.push((s.albedo, light.at(&scene, u, v, s.depth)));
+                    corners[j * stride + i] = (s.albedo, light.at(&scene, u, v, s.depth));
                 }
             }
             for j in 0..th {
-                for i in 0..tw {
-                    let k = j * (tw + 1) + i;
-                    let (a, b, cc, d) = (corners[k], corners[k + 1], corners[k + tw + 1], corners[k + tw + 2]);
+                for c in c0..c0 + tw {
+                    let k = j * stride + c;
+                    let (a, b, cc, d) = (corners[k], corners[k + 1], corners[k + stride], corners[k + stride + 1]);
                     let illum = (a.1 + b.1 + cc.1 + d.1) * 0.25;
-                    let (c, r) = (c0 + i, r0 + j);
+                    let r = r0 + j;
                     let albedo = if n <= 1 {
                         scene.sample_among(c as f64, r as f64, &candidates).albedo
                     } else if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 {
