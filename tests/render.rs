@@ -316,3 +316,69 @@ fn nothing_behind_the_camera_is_drawn() {
         "the part of the plate in front is drawn ({plate_pixels} px)"
     );
 }
+
+#[test]
+fn sensor_noise_vignetting_and_blur_do_what_they_say() {
+    let camera = TrueCamera::new(320, 240, [400.0, 0.0, 400.0, 160.0, 120.0]);
+    let world = plate_world(disks(0.02));
+    let sky = world.sky as f64 * 255.0;
+    // Facing away: a uniform sky, so every pixel is the same signal.
+    let away = Pose::new(
+        so3::exp(&Vec3::new(0.0, std::f64::consts::PI, 0.0)),
+        Vec3::new(0.0, 0.0, -0.3),
+    )
+    .inverse();
+    let noisy = RenderParams {
+        noise_sigma: 3.0,
+        shot_noise: 0.05,
+        seed: 11,
+        ..exact(4)
+    };
+    let img = render(&world, &camera, &away, &noisy, 0);
+    let n = (img.width() * img.height()) as f64;
+    let mean = img.pixels().map(|p| p[0] as f64).sum::<f64>() / n;
+    let var = img.pixels().map(|p| (p[0] as f64 - mean).powi(2)).sum::<f64>() / n;
+    // Expected variance: sigma^2 + k * signal + 1/12 (8-bit rounding).
+    let expected = 9.0 + 0.05 * sky + 1.0 / 12.0;
+    assert!((mean - sky).abs() < 0.1, "mean {mean} vs {sky}");
+    assert!(
+        (var / expected - 1.0).abs() < 0.03,
+        "variance {var:.3} vs {expected:.3}"
+    );
+
+    let vignetted = RenderParams {
+        vignetting: 0.4,
+        gain: 0.8,
+        offset: 10.0,
+        ..exact(4)
+    };
+    let img = render(&world, &camera, &away, &vignetted, 0);
+    let centre = img.get_pixel(160, 120)[0] as f64;
+    let corner = img.get_pixel(0, 0)[0] as f64;
+    assert!(
+        (centre - (sky * 0.8 + 10.0)).abs() <= 1.0,
+        "gain and offset at the centre: {centre}"
+    );
+    assert!(
+        ((corner - 10.0) / (centre - 10.0) - 0.6).abs() < 0.02,
+        "corner loses 40%: {corner}"
+    );
+
+    // A symmetric PSF moves no centroid: blurred disk centroids stay on the ellipse centres.
+    // At 0.6 m, 3 sigma of blur is under 5 mm: the window (25 mm) holds the blurred disk
+    // (20 mm) and none of the blurred plate edge (30 mm).
+    let pose = viewing_pose(0.6, 40f64.to_radians(), 0.7, 0.3, (0.02, -0.01));
+    let blurred = RenderParams {
+        blur_sigma_px: 1.0,
+        ..exact(64)
+    };
+    let img = render(&world, &camera, &pose, &blurred, 0);
+    let h = image_from_plate(&camera, &pose);
+    for i in 0..4 {
+        let o = world.target.point(i);
+        let e = conic::ellipse_center(&h, (o[0], o[1]), 0.02).unwrap();
+        let m = ink_moments(&img, &h, |x, y| (x - o[0]).hypot(y - o[1]) < 0.025);
+        let err = (m[1] / m[0] - e.u).hypot(m[2] / m[0] - e.v);
+        assert!(err < 0.02, "blurred disk {i}: {err:.4} px");
+    }
+}

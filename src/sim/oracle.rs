@@ -310,6 +310,100 @@ mod tests {
         }
     }
 
+    /// The right-hand sides of (33) computed directly from `A`, `z1*` and the signals.
+    fn rhs_33(k: &Intrinsics, z: f64, p: (f64, f64), alpha: f64, vc: Vec3, w: Vec3) -> [f64; 3] {
+        let [a1, a2, a3, a4, a5] = k.a;
+        let m1 = k.inverse_matrix() * Vec3::new(p.0, p.1, 1.0);
+        let a_e = Mat3::new(a1, a2, a4 - p.0, 0.0, a3, a5 - p.1, 0.0, 0.0, 1.0);
+        let y_phi = a_e * so3::skew(&m1) * w; // (31)
+        [
+            z / a1 * y_phi[0] - alpha * a2 / a1 * vc[1] + (p.0 - a4) / a1 * alpha * vc[2],
+            z / a3 * y_phi[1] + (p.1 - a5) / a3 * alpha * vc[2],
+            z * y_phi[2],
+        ]
+    }
+
+    /// The monomials of PHI1_TERMS, PHI2_TERMS, PHI3_TERMS, evaluated (test-side copy).
+    fn monomials(p: (f64, f64), alpha: f64, vc: Vec3, w: Vec3) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let (u, v) = p;
+        let y1 = vec![
+            w[0],
+            w[1],
+            w[2],
+            u * w[2],
+            v * w[2],
+            u * w[1],
+            v * w[1],
+            u * u * w[1],
+            u * v * w[1],
+            u * w[0],
+            v * w[0],
+            u * v * w[0],
+            alpha * vc[1],
+            alpha * u * vc[2],
+            alpha * vc[2],
+        ];
+        let y2 = vec![
+            w[0],
+            u * w[2],
+            v * w[2],
+            w[2],
+            u * w[1],
+            v * w[1],
+            w[1],
+            u * v * w[1],
+            v * v * w[1],
+            v * w[0],
+            v * v * w[0],
+            alpha * v * vc[2],
+            alpha * vc[2],
+        ];
+        let y3 = vec![u * w[1], v * w[1], w[1], v * w[0], w[0]];
+        (y1, y2, y3)
+    }
+
+    #[test]
+    fn phi_reproduces_equation_33() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(33);
+        for _ in 0..1000 {
+            let a1 = rng.gen_range(300.0..1500.0);
+            let k = Intrinsics::new([
+                a1,
+                rng.gen_range(-0.05..0.05) * a1,
+                a1 * rng.gen_range(0.8..1.25),
+                rng.gen_range(160.0..480.0),
+                rng.gen_range(120.0..360.0),
+            ]);
+            let z = rng.gen_range(0.3..3.0);
+            let p = (rng.gen_range(0.0..640.0), rng.gen_range(0.0..480.0));
+            let alpha = rng.gen_range(0.3..3.0);
+            let mut r3 = || {
+                Vec3::new(
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                    rng.gen_range(-1.0..1.0),
+                )
+            };
+            let (vc, w) = (r3(), r3());
+            let ct = ControllerTruth::new(&k, z);
+            let (y1, y2, y3) = monomials(p, alpha, vc, w);
+            let dot = |y: &[f64], phi: &[f64]| y.iter().zip(phi).map(|(a, b)| a * b).sum::<f64>();
+            let rhs = rhs_33(&k, z, p, alpha, vc, w);
+            for (i, got) in [dot(&y1, &ct.phi1), dot(&y2, &ct.phi2), dot(&y3, &ct.phi3)]
+                .iter()
+                .enumerate()
+            {
+                assert!(
+                    (got - rhs[i]).abs() <= 1e-9 * (1.0 + rhs[i].abs()),
+                    "row {i}: {got} vs {}",
+                    rhs[i]
+                );
+            }
+        }
+        assert_eq!((PHI1_TERMS.len(), PHI2_TERMS.len(), PHI3_TERMS.len()), (15, 13, 5));
+    }
+
     #[test]
     fn eta_matches_paper_36() {
         let k = Intrinsics::new([800.0, 10.0, 700.0, 320.0, 240.0]);

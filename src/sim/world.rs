@@ -422,9 +422,10 @@ impl World {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(spec.seed ^ 0x0005_eed0_fa11);
         let var = spec.variation;
         let mut jitter = |x: f64, rel: f64| x * (1.0 + var * rel * rng.gen_range(-1.0..1.0));
+        // Contrast varies too (printed targets are never pure black and white).
         let (plate, ink) = match polarity {
-            Polarity::Dark => (0.9, 0.08),
-            Polarity::Light => (0.1, 0.92),
+            Polarity::Dark => (jitter(0.9, 0.08) as Albedo, jitter(0.08, 0.6) as Albedo),
+            Polarity::Light => (jitter(0.1, 0.6) as Albedo, jitter(0.92, 0.06) as Albedo),
         };
         let plate_half = target.plate_half();
         let mut surfaces = vec![Surface {
