@@ -3,7 +3,7 @@
 
 use avs::geometry::{conic, so3, Mat3, Pose, Vec3};
 use avs::sim::world::{Layout, MarkerBits, Polarity, TargetKind, TargetSpec, World, WorldSpec};
-use avs::sim::{render, RenderParams, TrueCamera};
+use avs::sim::{render, render_motion_blurred, RenderParams, TrueCamera};
 use image::GrayImage;
 use rand::{Rng, SeedableRng};
 
@@ -381,4 +381,65 @@ fn sensor_noise_vignetting_and_blur_do_what_they_say() {
         let err = (m[1] / m[0] - e.u).hypot(m[2] / m[0] - e.v);
         assert!(err < 0.02, "blurred disk {i}: {err:.4} px");
     }
+}
+
+#[test]
+fn motion_blur_averages_the_exposure_path() {
+    let camera = TrueCamera::new(320, 240, [400.0, 0.0, 400.0, 160.0, 120.0]);
+    let world = plate_world(disks(0.02));
+    let base = Pose::new(Mat3::identity(), Vec3::new(0.0, 0.0, 1.0));
+    // A sideways sweep of 2 cm (8 px) during the exposure, 33 sub-poses.
+    let path: Vec<Pose> = (0..33)
+        .map(|k| Pose::new(Mat3::identity(), Vec3::new(-0.01 + 0.02 * k as f64 / 32.0, 0.0, 1.0)))
+        .collect();
+    let params = exact(16);
+    let still = render_motion_blurred(&world, &camera, &[base], &params, 0);
+    assert_eq!(still.as_raw(), render(&world, &camera, &base, &params, 0).as_raw());
+    let blurred = render_motion_blurred(&world, &camera, &path, &params, 0);
+    let h = image_from_plate(&camera, &base);
+    for i in 0..4 {
+        let o = world.target.point(i);
+        let expected = h * Vec3::new(o[0], o[1], 1.0);
+        // The smear extends the disk by 1 cm each way along x: a wider plate-space window.
+        let m = ink_moments(&blurred, &h, |x, y| {
+            (x - o[0]).abs() < 0.029 && (y - o[1]).abs() < 0.025
+        });
+        let (cu, cv) = (m[1] / m[0], m[2] / m[0]);
+        assert!((cu - expected[0] / expected[2]).abs() < 0.02 && (cv - expected[1] / expected[2]).abs() < 0.02);
+        // Smeared: the disk's centre pixel is no longer full ink, its edge is.
+        let (u, v) = (
+            (expected[0] / expected[2]).round() as u32,
+            (expected[1] / expected[2]).round() as u32,
+        );
+        assert!(
+            blurred.get_pixel(u + 9, v)[0] < still.get_pixel(u + 9, v)[0],
+            "smear reaches past the still edge"
+        );
+    }
+}
+
+#[test]
+fn an_occluder_hides_one_target_point() {
+    let camera = TrueCamera::new(320, 240, [400.0, 0.0, 400.0, 160.0, 120.0]);
+    let mut world = plate_world(disks(0.02));
+    let pose = Pose::new(Mat3::identity(), Vec3::new(0.0, 0.0, 1.0));
+    let o1 = camera.project(&pose.transform_point(&world.target.point(0))).unwrap();
+    let o3 = camera.project(&pose.transform_point(&world.target.point(2))).unwrap();
+    world.add_occluder(-0.1, -0.1, 0.035, 0.05, 0.5);
+    let img = render(&world, &camera, &pose, &exact(16), 0);
+    assert_eq!(
+        img.get_pixel(o1.u.round() as u32, o1.v.round() as u32)[0],
+        128,
+        "O_1 is covered"
+    );
+    assert!(
+        img.get_pixel(o3.u.round() as u32, o3.v.round() as u32)[0] < 40,
+        "O_3 is still seen"
+    );
+    world.clear_occluders();
+    let img = render(&world, &camera, &pose, &exact(16), 0);
+    assert!(
+        img.get_pixel(o1.u.round() as u32, o1.v.round() as u32)[0] < 40,
+        "O_1 seen again"
+    );
 }

@@ -606,6 +606,25 @@ impl World {
         }
     }
 
+    /// Hang an opaque square occluder (side `2 half`, gray `albedo`) parallel to the target,
+    /// `standoff` metres in front of it, centred on world point `(x, y)`. It hides whatever
+    /// lies behind it from a camera in front of the target (fault injection, tracking tests).
+    pub fn add_occluder(&mut self, x: f64, y: f64, half: f64, standoff: f64, albedo: Albedo) {
+        self.surfaces.push(Surface {
+            name: "occluder",
+            center: Vec3::new(x, y, -standoff),
+            axes: [Vec3::x(), Vec3::y()],
+            half: [half, half],
+            pattern: Pattern::Uniform(albedo),
+            clutter: None,
+        });
+    }
+
+    /// Remove every occluder.
+    pub fn clear_occluders(&mut self) {
+        self.surfaces.retain(|s| s.name != "occluder");
+    }
+
     /// The target plane's unit normal `n*` and distance `d*` in the desired frame (3).
     pub fn target_plane_in_desired(&self) -> (Vec3, f64) {
         let n = self.desired_from_world.transform_direction(&Vec3::z());

@@ -60,6 +60,26 @@ impl Default for RenderParams {
     }
 }
 
+/// Render one frame exposed while the camera moves through `camera_from_world_path`
+/// (motion blur): the radiance is averaged over the poses, then the sensor acts once.
+pub fn render_motion_blurred(
+    world: &World,
+    camera: &TrueCamera,
+    camera_from_world_path: &[Pose],
+    params: &RenderParams,
+    frame_index: u64,
+) -> GrayImage {
+    let mut sum = vec![0f32; camera.width as usize * camera.height as usize];
+    for pose in camera_from_world_path {
+        for (s, r) in sum.iter_mut().zip(raster::radiance(world, camera, pose, params)) {
+            *s += r;
+        }
+    }
+    let n = camera_from_world_path.len().max(1) as f32;
+    sum.iter_mut().for_each(|s| *s /= n);
+    sensor::expose(sum, camera, params, frame_index)
+}
+
 /// Render one frame (`frame_index` selects the noise realization).
 pub fn render(
     world: &World,
