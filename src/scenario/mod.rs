@@ -482,25 +482,24 @@ impl Scenario {
         )?;
         // The target must be in front of the camera at the start.
         let camera_from_desired = self.initial_desired_from_camera().inverse();
+        let world_from_desired = Pose::from_rotation_vector(
+            Vec3::from(d.rotation_deg).map(f64::to_radians),
+            Vec3::new(0.0, 0.0, -d.distance_m),
+        );
+        let camera_from_world = camera_from_desired * world_from_desired.inverse();
         let half = t.side_m / 2.0;
         for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)]
             .iter()
             .enumerate()
         {
-            let world_from_desired = Pose::from_rotation_vector(
-                Vec3::from(d.rotation_deg).map(f64::to_radians),
-                Vec3::new(0.0, 0.0, -d.distance_m),
-            );
-            let p = camera_from_desired
-                .transform_point(&world_from_desired.inverse().transform_point(&Vec3::new(*x, *y, 0.0)));
+            let depth = camera_from_world.transform_point(&Vec3::new(*x, *y, 0.0))[2];
             range(
                 "initial.position_m",
-                p[2],
-                p[2] > 0.02,
+                depth,
+                depth > 0.02,
                 &format!(
-                    "target point O_{} is behind the camera at the initial pose (depth {:.3} m)",
-                    i + 1,
-                    p[2]
+                    "target point O_{} is behind the camera at the initial pose (depth {depth:.3} m)",
+                    i + 1
                 ),
             )?;
         }

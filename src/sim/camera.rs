@@ -32,12 +32,4 @@ impl TrueCamera {
     pub fn project(&self, point_in_camera: &Vec3) -> Option<PixelPoint> {
         (point_in_camera[2] > 1e-9).then(|| self.intrinsics.project(point_in_camera))
     }
-
-    /// True when the pixel lies inside the image (pixel centres `0..width-1`).
-    pub fn contains(&self, p: &PixelPoint, margin: f64) -> bool {
-        p.u >= -0.5 + margin
-            && p.v >= -0.5 + margin
-            && p.u <= self.width as f64 - 0.5 - margin
-            && p.v <= self.height as f64 - 0.5 - margin
-    }
 }

@@ -84,13 +84,12 @@ pub enum Pattern {
         /// Gray of the odd squares.
         b: Albedo,
     },
-    /// Parallel bands; their edges run along `(cos edge_angle, sin edge_angle)` in local axes.
+    /// Parallel bands; their edges run along `(edge_normal[1], -edge_normal[0])` in local axes.
     Stripes {
         /// Width of two bands in metres.
         period: f64,
-        /// Direction of the edges in local axes, radians.
-        edge_angle: f64,
-        /// `(-sin edge_angle, cos edge_angle)`, precomputed (see [`Pattern::stripes`]).
+        /// Unit normal of the edges in local axes: `(-sin a, cos a)` for edges at angle `a`
+        /// (see [`Pattern::stripes`]).
         edge_normal: [f64; 2],
         /// Gray of the even bands.
         a: Albedo,
@@ -113,7 +112,6 @@ impl Pattern {
     pub fn stripes(period: f64, edge_angle: f64, a: Albedo, b: Albedo) -> Pattern {
         Pattern::Stripes {
             period,
-            edge_angle,
             edge_normal: [-edge_angle.sin(), edge_angle.cos()],
             a,
             b,
@@ -353,7 +351,6 @@ impl Surface {
                 edge_normal,
                 a,
                 b,
-                ..
             } => {
                 // Distance across the bands, along the edge normal.
                 let across = edge_normal[0] * s1 + edge_normal[1] * s2;

@@ -170,13 +170,6 @@ impl<'a> Scene<'a> {
             },
         }
     }
-
-    /// Cast the single ray through pixel coordinates `(u, v)`.
-    pub fn sample(&self, u: f64, v: f64) -> Sample {
-        let mut candidates = Vec::new();
-        self.candidates(u, u, v, v, &mut candidates);
-        self.sample_among(u, v, &candidates)
-    }
 }
 
 /// Tile size in pixels: each tile gets its own candidate list.
