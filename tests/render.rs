@@ -59,6 +59,15 @@ fn viewing_pose(distance: f64, tilt: f64, tilt_dir: f64, roll: f64, offset: (f64
     world_from_camera.inverse()
 }
 
+/// 0.3 m in front of the plate, turned half a turn: only sky in view.
+fn facing_away_from_the_plate() -> Pose {
+    Pose::new(
+        so3::exp(&Vec3::new(0.0, std::f64::consts::PI, 0.0)),
+        Vec3::new(0.0, 0.0, -0.3),
+    )
+    .inverse()
+}
+
 /// Pixel-from-plate homography `A [r1 r2 t]` of the target plane `z = 0`.
 fn image_from_plate(camera: &TrueCamera, camera_from_world: &Pose) -> Mat3 {
     let r = camera_from_world.rotation;
@@ -283,11 +292,7 @@ fn nothing_behind_the_camera_is_drawn() {
     let world = plate_world(disks(0.02));
     let sky = (world.sky as f64 * 255.0).round() as u8;
     // Facing away from the plate, 0.3 m in front of it.
-    let away = Pose::new(
-        so3::exp(&Vec3::new(0.0, std::f64::consts::PI, 0.0)),
-        Vec3::new(0.0, 0.0, -0.3),
-    )
-    .inverse();
+    let away = facing_away_from_the_plate();
     let img = render(&world, &camera, &away, &exact(16), 0);
     assert!(
         img.pixels().all(|p| p[0] == sky),
@@ -323,11 +328,7 @@ fn sensor_noise_vignetting_and_blur_do_what_they_say() {
     let world = plate_world(disks(0.02));
     let sky = world.sky as f64 * 255.0;
     // Facing away: a uniform sky, so every pixel is the same signal.
-    let away = Pose::new(
-        so3::exp(&Vec3::new(0.0, std::f64::consts::PI, 0.0)),
-        Vec3::new(0.0, 0.0, -0.3),
-    )
-    .inverse();
+    let away = facing_away_from_the_plate();
     let noisy = RenderParams {
         noise_sigma: 3.0,
         shot_noise: 0.05,

@@ -52,18 +52,43 @@ pub struct Sample {
     pub depth: f64,
 }
 
-/// Clip a convex polygon against the half-space `h . X >= c`.
-fn clip(poly: &[Vec3], h: &Vec3, c: f64, out: &mut Vec<Vec3>) {
-    out.clear();
-    for i in 0..poly.len() {
-        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
-        let (da, db) = (h.dot(&a) - c, h.dot(&b) - c);
-        if da >= 0.0 {
-            out.push(a);
+/// Most vertices a quad can have after clipping by five planes (each adds at most one).
+const MAX_CLIPPED: usize = 9;
+
+/// A convex polygon on the stack: clipping runs per tile, so it must not allocate.
+#[derive(Clone, Copy)]
+struct Polygon {
+    vertices: [Vec3; MAX_CLIPPED],
+    len: usize,
+}
+
+impl Polygon {
+    fn from_quad(quad: &[Vec3; 4]) -> Self {
+        let mut vertices = [Vec3::zeros(); MAX_CLIPPED];
+        vertices[..4].copy_from_slice(quad);
+        Polygon { vertices, len: 4 }
+    }
+
+    /// Sutherland-Hodgman against the half-space `h . X >= c`.
+    fn clip(&self, h: &Vec3, c: f64) -> Polygon {
+        let mut out = Polygon {
+            vertices: [Vec3::zeros(); MAX_CLIPPED],
+            len: 0,
+        };
+        let poly = &self.vertices[..self.len];
+        for i in 0..poly.len() {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            let (da, db) = (h.dot(&a) - c, h.dot(&b) - c);
+            if da >= 0.0 && out.len < MAX_CLIPPED {
+                out.vertices[out.len] = a;
+                out.len += 1;
+            }
+            if (da >= 0.0) != (db >= 0.0) && out.len < MAX_CLIPPED {
+                out.vertices[out.len] = a + (b - a) * (da / (da - db));
+                out.len += 1;
+            }
         }
-        if (da >= 0.0) != (db >= 0.0) {
-            out.push(a + (b - a) * (da / (da - db)));
-        }
+        out
     }
 }
 
@@ -114,18 +139,15 @@ impl<'a> Scene<'a> {
             (r1 - r2 * v0, 0.0),
             (r2 * v1 - r1, 0.0),
         ];
-        let (mut a, mut b) = (Vec::with_capacity(12), Vec::with_capacity(12));
         for (index, p) in self.prepared.iter().enumerate() {
-            a.clear();
-            a.extend_from_slice(&p.corners_in_camera);
+            let mut poly = Polygon::from_quad(&p.corners_in_camera);
             for (h, c) in &planes {
-                clip(&a, h, *c, &mut b);
-                std::mem::swap(&mut a, &mut b);
-                if a.is_empty() {
+                poly = poly.clip(h, *c);
+                if poly.len == 0 {
                     break;
                 }
             }
-            if let Some(min_depth) = a.iter().map(|x| x[2]).min_by(f64::total_cmp) {
+            if let Some(min_depth) = poly.vertices[..poly.len].iter().map(|x| x[2]).min_by(f64::total_cmp) {
                 out.push(Candidate { index, min_depth });
             }
         }
