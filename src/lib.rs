@@ -14,7 +14,11 @@
 //! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
 //! [`bridge`] (OpenCV, kept at the edge).
 
+// `!(x > limit)` is written on purpose throughout: a NaN must fail every check.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bridge;
 pub mod geometry;
 pub mod scenario;
 pub mod sim;
+pub mod target;

@@ -2,6 +2,7 @@
 //! determinism, and nothing drawn from behind the camera.
 
 use avs::geometry::{conic, so3, Mat3, Pose, Vec3};
+use avs::sim::trajectory::viewing_pose;
 use avs::sim::world::{Layout, MarkerBits, Polarity, TargetKind, TargetSpec, World, WorldSpec};
 use avs::sim::{render, render_motion_blurred, RenderParams, TrueCamera};
 use image::GrayImage;
@@ -41,22 +42,6 @@ fn exact(spp: u32) -> RenderParams {
         samples_per_pixel: spp,
         ..RenderParams::default()
     }
-}
-
-/// `camera_from_world` looking at the target's centre from `distance`, the plate tilted by
-/// `tilt` about an in-plane axis at angle `tilt_dir`, turned by `roll` about the optical
-/// axis and by small `offset` angles so the target is off-centre.
-fn viewing_pose(distance: f64, tilt: f64, tilt_dir: f64, roll: f64, offset: (f64, f64)) -> Pose {
-    let axis = Vec3::new(tilt_dir.cos(), tilt_dir.sin(), 0.0);
-    let world_from_look = Pose::from_rotation_vector(axis * tilt, Vec3::zeros());
-    let center = world_from_look.transform_point(&Vec3::new(0.0, 0.0, -distance));
-    let z = (-center).normalize();
-    let x0 = world_from_look.rotation * Vec3::x();
-    let x = (x0 - z * z.dot(&x0)).normalize();
-    let y = z.cross(&x);
-    let world_from_camera = Pose::new(Mat3::from_columns(&[x, y, z]), center)
-        * Pose::from_rotation_vector(Vec3::new(offset.0, offset.1, roll), Vec3::zeros());
-    world_from_camera.inverse()
 }
 
 /// 0.3 m in front of the plate, turned half a turn: only sky in view.

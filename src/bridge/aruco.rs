@@ -1,9 +1,11 @@
 //! Marker dictionaries from OpenCV's `aruco` module.
 
 use super::{CvContext, CvError};
-use crate::scenario::MarkerDictionary;
+use crate::geometry::PixelPoint;
 use crate::sim::world::MarkerBits;
-use opencv::core::{Mat, MatTraitConst};
+use crate::target::MarkerDictionary;
+use image::GrayImage;
+use opencv::core::{Mat, MatTraitConst, Point2f, Vector};
 use opencv::{aruco, prelude::*};
 
 fn dictionary_name(d: MarkerDictionary) -> aruco::PREDEFINED_DICTIONARY_NAME {
@@ -48,6 +50,43 @@ pub fn marker_bits(dictionary: MarkerDictionary, id: u32) -> Result<MarkerBits, 
         }
     }
     Ok(MarkerBits { cells, black })
+}
+
+/// Cells per side of the dictionary's markers, one-cell black border included.
+pub fn marker_cells(dictionary: MarkerDictionary) -> Result<usize, CvError> {
+    let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
+    Ok((dict.marker_size() + 2) as usize)
+}
+
+/// Every marker of `dictionary` in `image`: id and the four outer corners in the
+/// dictionary's order (clockwise on screen from the marker's top-left). Corners are
+/// OpenCV's contour-polygon estimates, good to about half a pixel; refine them.
+pub fn detect_markers(image: &GrayImage, dictionary: MarkerDictionary) -> Result<Vec<(u32, [PixelPoint; 4])>, CvError> {
+    let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
+    let src = super::blobs::borrow_mat(image)?;
+    let mut corners: Vector<Vector<Point2f>> = Vector::new();
+    let mut ids: Vector<i32> = Vector::new();
+    let mut params = aruco::DetectorParameters::create().cv("DetectorParameters")?;
+    params.set_corner_refinement_method(aruco::CORNER_REFINE_NONE);
+    let mut rejected: Vector<Vector<Point2f>> = Vector::new();
+    aruco::detect_markers(&src, &dict, &mut corners, &mut ids, &params, &mut rejected).cv("detectMarkers")?;
+    let mut out = Vec::with_capacity(ids.len());
+    for (id, c) in ids.iter().zip(corners.iter()) {
+        if id < 0 || c.len() != 4 {
+            continue;
+        }
+        let p = |i: usize| c.get(i).map(|q| PixelPoint::new(q.x as f64, q.y as f64));
+        out.push((
+            id as u32,
+            [
+                p(0).cv("corner")?,
+                p(1).cv("corner")?,
+                p(2).cv("corner")?,
+                p(3).cv("corner")?,
+            ],
+        ));
+    }
+    Ok(out)
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 //! math, the simulator and the controller are testable without it.
 
 pub mod aruco;
+pub mod blobs;
 
 /// An OpenCV call failed.
 #[derive(Debug, thiserror::Error)]

@@ -10,6 +10,7 @@
 //!   The paper's `(R, x_f)` of (2), `m_bar = R m_bar* + x_f`, is `camera_from_desired`.
 
 pub mod conic;
+pub mod homography;
 pub mod intrinsics;
 pub mod points;
 pub mod se3;

@@ -130,20 +130,7 @@ pub enum TargetKindName {
     Marker,
 }
 
-/// Marker dictionaries (OpenCV `aruco` names).
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum MarkerDictionary {
-    /// AprilTag 36h11.
-    #[serde(rename = "apriltag_36h11")]
-    AprilTag36h11,
-    /// ArUco 4x4, 50 ids.
-    #[serde(rename = "aruco_4x4_50")]
-    Aruco4x4_50,
-    /// ArUco 6x6, 250 ids.
-    #[serde(rename = "aruco_6x6_250")]
-    Aruco6x6_250,
-}
+pub use crate::target::MarkerDictionary;
 
 /// `[target]`.
 #[derive(Debug, Clone, Deserialize, PartialEq)]

@@ -1,6 +1,6 @@
 //! Camera trajectories for rendering: a smooth path to the desired pose, or a poses file.
 
-use crate::geometry::{Pose, Vec3};
+use crate::geometry::{Mat3, Pose, Vec3};
 use std::path::Path;
 
 /// A camera pose at a time, with the meaning of the scenario's `[initial]` table.
@@ -34,6 +34,22 @@ pub fn smooth_path(start: &Pose, n: usize, fps: f64) -> Vec<TimedPose> {
 }
 
 /// Errors reading a poses file.
+/// `camera_from_world` looking at the target's centre from `distance`, the plate tilted by
+/// `tilt` about an in-plane axis at angle `tilt_dir`, turned by `roll` about the optical
+/// axis and by small `offset` angles so the target is off-centre.
+pub fn viewing_pose(distance: f64, tilt: f64, tilt_dir: f64, roll: f64, offset: (f64, f64)) -> Pose {
+    let axis = Vec3::new(tilt_dir.cos(), tilt_dir.sin(), 0.0);
+    let world_from_look = Pose::from_rotation_vector(axis * tilt, Vec3::zeros());
+    let center = world_from_look.transform_point(&Vec3::new(0.0, 0.0, -distance));
+    let z = (-center).normalize();
+    let x0 = world_from_look.rotation * Vec3::x();
+    let x = (x0 - z * z.dot(&x0)).normalize();
+    let y = z.cross(&x);
+    let world_from_camera = Pose::new(Mat3::from_columns(&[x, y, z]), center)
+        * Pose::from_rotation_vector(Vec3::new(offset.0, offset.1, roll), Vec3::zeros());
+    world_from_camera.inverse()
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum PosesError {
     /// The file could not be read.

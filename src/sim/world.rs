@@ -17,15 +17,7 @@
 use crate::geometry::{so3, Pose, Vec3};
 use rand::{Rng, SeedableRng};
 
-/// Dark disks on a light plate, or light disks on a dark plate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polarity {
-    /// Dark features on a light plate.
-    Dark,
-    /// Light features on a dark plate.
-    Light,
-}
+pub use crate::target::Polarity;
 
 /// The cells of a square fiducial marker, border included, row 0 at the top (`-y`).
 #[derive(Debug, Clone, PartialEq)]
@@ -165,6 +157,8 @@ pub enum Layout {
     Alcove,
     /// Target alone in an empty sky.
     Plate,
+    /// Target on a large flat wall of stripes and distractor blobs (steep views, clutter).
+    Wall,
 }
 
 /// What the world builder needs.
@@ -454,6 +448,18 @@ impl World {
                 seed: splitmix64(spec.seed ^ seed),
             })
         };
+        if spec.layout == Layout::Wall {
+            // Stripes at a seeded angle, blobs the size of the target's features.
+            let angle = jitter(0.6, 1.0);
+            let (a, b) = (jitter(0.62, 0.2) as Albedo, jitter(0.42, 0.3) as Albedo);
+            surfaces.push(rect(
+                "wall",
+                Vec3::new(-2.5, -2.5, 0.003),
+                Vec3::new(2.5, 2.5, 0.003),
+                Pattern::stripes(jitter(0.09, 0.3), angle, a, b),
+                clutter(8, 0.07),
+            ));
+        }
         if spec.layout == Layout::Alcove {
             let w = jitter(plate_half + 0.045, 0.15);
             let floor = jitter(plate_half + 0.035, 0.15);

@@ -1,0 +1,454 @@
+//! The target stage against the renderer's ground truth: sub-pixel accuracy over random
+//! views, labels, tracking through hard sequences, occlusion.
+
+use avs::geometry::{PixelPoint, Pose, Vec3};
+use avs::sim::trajectory::viewing_pose;
+use avs::sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
+use avs::sim::{render, RenderParams, TrueCamera};
+use avs::target::{detect, LossReason, Params, PointStatus, Polarity, TargetModel, Tracker};
+use rand::{Rng, SeedableRng};
+
+const SIDE: f64 = 0.2;
+const RADIUS: f64 = 0.02;
+
+fn disk_world(seed: u64, mark: bool, polarity: Polarity) -> World {
+    World::build(
+        &WorldSpec {
+            layout: Layout::Wall,
+            clutter: 0.4,
+            variation: 0.4,
+            seed,
+            desired_distance: 1.0,
+            desired_rotation: Vec3::zeros(),
+        },
+        TargetSpec {
+            side: SIDE,
+            kind: TargetKind::Disks {
+                radius: RADIUS,
+                polarity,
+                mark,
+                center_disk: true,
+            },
+        },
+        polarity,
+    )
+}
+
+fn disk_model(mark: bool, polarity: Polarity) -> TargetModel {
+    TargetModel::Disks {
+        radius_over_side: RADIUS / SIDE,
+        polarity,
+        marked: mark,
+    }
+}
+
+/// True pixels of `O_1..O_4`.
+fn truth(camera: &TrueCamera, world: &World, camera_from_world: &Pose) -> Option<[PixelPoint; 4]> {
+    let mut out = [PixelPoint::default(); 4];
+    for (o, p) in out.iter_mut().zip(&world.target_points_in_world) {
+        *o = camera.project(&camera_from_world.transform_point(p))?;
+    }
+    Some(out)
+}
+
+/// A random camera and view: tilt up to 60 degrees, distance 0.4 to 3 times the desired
+/// 1 m, any roll, the target off-centre; kept only if the whole plate is in the image and
+/// every disk's image radius is at least 5 px.
+fn random_view(rng: &mut impl Rng, world: &World) -> (TrueCamera, Pose) {
+    loop {
+        let f = rng.gen_range(500.0..1100.0);
+        let a = [
+            f,
+            rng.gen_range(-5.0..5.0),
+            f * rng.gen_range(0.95..1.05),
+            rng.gen_range(300.0..340.0),
+            rng.gen_range(220.0..260.0),
+        ];
+        let camera = TrueCamera::new(640, 480, a);
+        let pose = viewing_pose(
+            rng.gen_range(0.4..3.0),
+            rng.gen_range(0.0..60f64.to_radians()),
+            rng.gen_range(0.0..std::f64::consts::TAU),
+            rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI),
+            (rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08)),
+        );
+        let h = world.target.plate_half();
+        let plate_in_image = [(-h, -h), (h, -h), (h, h), (-h, h)].iter().all(|&(x, y)| {
+            camera
+                .project(&pose.transform_point(&Vec3::new(x, y, 0.0)))
+                .is_some_and(|p| p.u > 2.0 && p.v > 2.0 && p.u < 637.0 && p.v < 477.0)
+        });
+        let big_enough = world
+            .target_points_in_world
+            .iter()
+            .all(|p| f * RADIUS / pose.transform_point(p)[2] >= 5.0);
+        if plate_in_image && big_enough {
+            return (camera, pose);
+        }
+    }
+}
+
+/// Per-label distance between found and true points, px.
+fn errors(found: &[PixelPoint; 4], expected: &[PixelPoint; 4]) -> [f64; 4] {
+    [0, 1, 2, 3].map(|k| (found[k].u - expected[k].u).hypot(found[k].v - expected[k].v))
+}
+
+struct Accuracy {
+    rms: f64,
+    worst: f64,
+    failures: usize,
+}
+
+fn detection_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accuracy {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
+    for i in 0..n {
+        let world = disk_world(seed + i as u64, true, Polarity::Dark);
+        let (camera, pose) = random_view(&mut rng, &world);
+        let image = render(&world, &camera, &pose, &render_params, i as u64);
+        let expected = truth(&camera, &world, &pose).unwrap();
+        match detect(&image, &disk_model(true, Polarity::Dark), &Params::default(), None) {
+            Ok(found) => {
+                for e in errors(&found.points, &expected) {
+                    sum2 += e * e;
+                    count += 1;
+                    worst = worst.max(e);
+                }
+            }
+            Err(e) => {
+                eprintln!("view {i}: {e}");
+                failures += 1;
+            }
+        }
+    }
+    Accuracy {
+        rms: (sum2 / count.max(1) as f64).sqrt(),
+        worst,
+        failures,
+    }
+}
+
+#[test]
+fn disk_detection_is_sub_pixel_accurate_noise_free() {
+    let acc = detection_accuracy(200, 1000, RenderParams::default());
+    eprintln!(
+        "noise-free: RMS {:.4} px, worst {:.4} px, {} failures of 200",
+        acc.rms, acc.worst, acc.failures
+    );
+    assert_eq!(acc.failures, 0);
+    assert!(acc.rms <= 0.03, "RMS {} px", acc.rms);
+}
+
+#[test]
+fn disk_detection_is_sub_pixel_accurate_with_noise_and_blur() {
+    let params = RenderParams {
+        noise_sigma: 2.0,
+        blur_sigma_px: 0.8,
+        ..RenderParams::default()
+    };
+    let acc = detection_accuracy(200, 2000, params);
+    eprintln!(
+        "noise 2, blur 0.8: RMS {:.4} px, worst {:.4} px, {} failures of 200",
+        acc.rms, acc.worst, acc.failures
+    );
+    assert_eq!(acc.failures, 0);
+    assert!(acc.rms <= 0.05, "RMS {} px", acc.rms);
+}
+
+#[test]
+fn ellipse_centre_correction_removes_the_perspective_bias() {
+    // Views close and steep, where the ellipse centre is farthest from the projected centre.
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(77);
+    let model = disk_model(true, Polarity::Dark);
+    let raw = Params {
+        center_correction_iterations: 0,
+        ..Params::default()
+    };
+    let (mut corrected2, mut raw2, mut n) = (0.0, 0.0, 0);
+    for i in 0..40 {
+        let world = disk_world(500 + i, true, Polarity::Dark);
+        let (camera, pose) = loop {
+            let (c, p) = random_view(&mut rng, &world);
+            let depth = p.transform_point(&Vec3::zeros())[2];
+            if depth < 0.9 && p.rotation[(2, 2)].acos() > 35f64.to_radians() {
+                break (c, p);
+            }
+        };
+        let image = render(&world, &camera, &pose, &RenderParams::default(), 0);
+        let expected = truth(&camera, &world, &pose).unwrap();
+        let a = detect(&image, &model, &Params::default(), None).unwrap();
+        let b = detect(&image, &model, &raw, None).unwrap();
+        corrected2 += errors(&a.points, &expected).iter().map(|e| e * e).sum::<f64>();
+        raw2 += errors(&b.points, &expected).iter().map(|e| e * e).sum::<f64>();
+        n += 4;
+    }
+    let (c, r) = ((corrected2 / n as f64).sqrt(), (raw2 / n as f64).sqrt());
+    eprintln!("close steep views: RMS {c:.4} px corrected, {r:.4} px at the ellipse centres");
+    assert!(c <= 0.03, "{c}");
+    assert!(r > 3.0 * c, "the correction must matter here: {r} vs {c}");
+}
+
+#[test]
+fn symmetric_target_takes_the_labels_of_least_rotation_from_the_desired_image() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(31);
+    let model = disk_model(false, Polarity::Light);
+    for i in 0..40 {
+        let world = disk_world(900 + i, false, Polarity::Light);
+        let camera = TrueCamera::new(640, 480, [820.0, 0.0, 800.0, 322.0, 236.0]);
+        let desired = world.desired_from_world;
+        let reference_image = render(&world, &camera, &desired, &RenderParams::default(), 0);
+        let reference = detect(&reference_image, &model, &Params::default(), None)
+            .unwrap()
+            .points;
+        // Canonical labels in the desired image: the true ones (the desired view is upright).
+        let desired_truth = truth(&camera, &world, &desired).unwrap();
+        assert!(errors(&reference, &desired_truth).iter().all(|e| *e < 0.1));
+        let pose = viewing_pose(
+            rng.gen_range(0.6..2.0),
+            rng.gen_range(0.0..35f64.to_radians()),
+            rng.gen_range(0.0..std::f64::consts::TAU),
+            rng.gen_range(-38f64.to_radians()..38f64.to_radians()),
+            (rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05)),
+        );
+        let image = render(&world, &camera, &pose, &RenderParams::default(), 1);
+        let found = detect(&image, &model, &Params::default(), Some(&reference)).unwrap();
+        let expected = truth(&camera, &world, &pose).unwrap();
+        for (k, e) in errors(&found.points, &expected).iter().enumerate() {
+            assert!(*e < 0.1, "view {i}, O_{}: {e} px (label swapped?)", k + 1);
+        }
+    }
+}
+
+/// A rendered sequence: per frame, the image and the true points.
+struct Frame {
+    image: image::GrayImage,
+    truth: [PixelPoint; 4],
+}
+
+fn track_camera() -> TrueCamera {
+    TrueCamera::new(640, 480, [760.0, 3.0, 745.0, 330.0, 228.0])
+}
+
+/// The desired image's labelled points (canonical labels from the desired view).
+fn reference(world: &World, camera: &TrueCamera, model: &TargetModel) -> [PixelPoint; 4] {
+    let image = render(world, camera, &world.desired_from_world, &RenderParams::default(), 0);
+    detect(&image, model, &Params::default(), None).unwrap().points
+}
+
+/// Track a sequence; return per frame the statuses and the errors per label.
+fn track(frames: &[Frame], model: TargetModel, reference: [PixelPoint; 4]) -> Vec<([PointStatus; 4], [f64; 4])> {
+    let mut tracker = Tracker::new(model, Params::default(), Some(reference));
+    frames
+        .iter()
+        .map(|f| {
+            let obs = tracker.process(&f.image).expect("an observation every frame");
+            (
+                obs.points.map(|p| p.status),
+                errors(&obs.points.map(|p| p.pixel), &f.truth),
+            )
+        })
+        .collect()
+}
+
+/// Every frame: all four measured, each within `tolerance` px of its own true point
+/// (a swapped label would be tens of pixels off).
+fn assert_tracked(name: &str, result: &[([PointStatus; 4], [f64; 4])], tolerance: f64) {
+    let mut worst = 0.0f64;
+    for (i, (status, err)) in result.iter().enumerate() {
+        assert!(
+            status.iter().all(|s| *s == PointStatus::Measured),
+            "{name}: frame {i} lost a point: {status:?}"
+        );
+        for (k, e) in err.iter().enumerate() {
+            assert!(*e < tolerance, "{name}: frame {i}, O_{} off by {e} px", k + 1);
+            worst = worst.max(*e);
+        }
+    }
+    eprintln!("{name}: {} frames, worst error {worst:.3} px", result.len());
+}
+
+fn symmetric_world(seed: u64) -> (World, TargetModel) {
+    (
+        disk_world(seed, false, Polarity::Dark),
+        disk_model(false, Polarity::Dark),
+    )
+}
+
+#[test]
+fn tracks_a_full_turn_about_the_optical_axis_without_swapping_labels() {
+    let (world, model) = symmetric_world(41);
+    let camera = track_camera();
+    let params = RenderParams {
+        noise_sigma: 1.5,
+        blur_sigma_px: 0.6,
+        ..RenderParams::default()
+    };
+    // 4 degrees per frame: a full turn in 90 frames, tilted 25 degrees.
+    let frames: Vec<Frame> = (0..=90)
+        .map(|i| {
+            let pose = viewing_pose(
+                1.1,
+                25f64.to_radians(),
+                0.7,
+                (4.0 * i as f64).to_radians(),
+                (0.02, -0.01),
+            );
+            Frame {
+                image: render(&world, &camera, &pose, &params, i),
+                truth: truth(&camera, &world, &pose).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, model, reference(&world, &camera, &model));
+    assert_tracked("full turn", &result, 0.15);
+}
+
+#[test]
+fn tracks_a_threefold_change_of_scale() {
+    let (world, model) = symmetric_world(42);
+    let camera = track_camera();
+    let params = RenderParams {
+        noise_sigma: 1.5,
+        blur_sigma_px: 0.6,
+        ..RenderParams::default()
+    };
+    // From 1.8 m to 0.6 m and back out to 1.2 m, while turning a little.
+    let frames: Vec<Frame> = (0..=120)
+        .map(|i| {
+            let t = i as f64 / 120.0;
+            let d = if t < 0.75 {
+                1.8 - 1.2 * t / 0.75
+            } else {
+                0.6 + 0.6 * (t - 0.75) / 0.25
+            };
+            let pose = viewing_pose(d, 20f64.to_radians(), 2.0, 0.3 * t, (0.0, 0.0));
+            Frame {
+                image: render(&world, &camera, &pose, &params, i),
+                truth: truth(&camera, &world, &pose).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, model, reference(&world, &camera, &model));
+    assert_tracked("threefold scale", &result, 0.15);
+}
+
+#[test]
+fn tracks_through_motion_blur() {
+    use avs::sim::render_motion_blurred;
+    let (world, model) = symmetric_world(43);
+    let camera = track_camera();
+    let params = RenderParams {
+        noise_sigma: 1.5,
+        ..RenderParams::default()
+    };
+    // The target sweeps sideways and back from rest, up to about 12 px per frame; the shutter is
+    // open the whole frame, so the disks smear by as much. Truth at mid-exposure.
+    let pose_at = |t: f64| {
+        let s = 0.5 * (1.0 - (t * std::f64::consts::TAU / 30.0).cos());
+        viewing_pose(1.0, 15f64.to_radians(), 0.3, 0.1 * s, (0.15 * s - 0.05, 0.03 * s))
+    };
+    let frames: Vec<Frame> = (0..60)
+        .map(|i| {
+            let path: Vec<Pose> = (0..8)
+                .map(|j| pose_at(i as f64 + (j as f64 + 0.5) / 8.0 - 0.5))
+                .collect();
+            Frame {
+                image: render_motion_blurred(&world, &camera, &path, &params, i),
+                truth: truth(&camera, &world, &pose_at(i as f64)).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, model, reference(&world, &camera, &model));
+    // A smeared disk's centroid is the mean of its positions, not the mid-exposure one
+    // (0.1 px here at the turning points), and its smeared conic misleads the perspective
+    // correction (up to 0.7 px at full speed): labels and track are what this asserts.
+    assert_tracked("motion blur", &result, 1.0);
+}
+
+#[test]
+fn tracks_through_a_lighting_ramp() {
+    let (world, model) = symmetric_world(44);
+    let camera = track_camera();
+    // The light falls to a quarter and comes back, uneven over the scene, with vignetting.
+    let frames: Vec<Frame> = (0..=80)
+        .map(|i| {
+            let t = i as f64 / 80.0;
+            let gain = 1.1 - 0.85 * (std::f64::consts::PI * t).sin();
+            let params = RenderParams {
+                noise_sigma: 1.5,
+                blur_sigma_px: 0.6,
+                gain,
+                uneven_light: 0.6,
+                vignetting: 0.3,
+                seed: 5,
+                ..RenderParams::default()
+            };
+            let pose = viewing_pose(1.2, 30f64.to_radians(), 1.0, 0.5 * t, (0.03 * t, 0.0));
+            Frame {
+                image: render(&world, &camera, &pose, &params, i),
+                truth: truth(&camera, &world, &pose).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, model, reference(&world, &camera, &model));
+    assert_tracked("lighting ramp", &result, 0.2);
+}
+
+#[test]
+fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
+    let (world, model) = symmetric_world(45);
+    let camera = track_camera();
+    let params = RenderParams {
+        noise_sigma: 1.5,
+        blur_sigma_px: 0.6,
+        ..RenderParams::default()
+    };
+    let occluded = 15..25;
+    let frames: Vec<Frame> = (0..45)
+        .map(|i| {
+            let t = i as f64 / 45.0;
+            let pose = viewing_pose(1.1, 20f64.to_radians(), 0.5, 0.4 * t, (0.02 * t, 0.01 * t));
+            let mut w = world.clone();
+            if occluded.contains(&i) {
+                // A gray card 3 cm in front of O_3, hiding it and its surroundings.
+                let o3 = world.target_points_in_world[2];
+                w.add_occluder(o3[0] + 0.004 * (i % 3) as f64, o3[1], 0.035, 0.03, 0.35);
+            }
+            Frame {
+                image: render(&w, &camera, &pose, &params, i as u64),
+                truth: truth(&camera, &world, &pose).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, model, reference(&world, &camera, &model));
+    let mut lost_frames = Vec::new();
+    for (i, (status, err)) in result.iter().enumerate() {
+        for k in [0, 1, 3] {
+            assert_eq!(
+                status[k],
+                PointStatus::Measured,
+                "frame {i}: O_{} must stay tracked",
+                k + 1
+            );
+            assert!(err[k] < 0.15, "frame {i}: O_{} off by {} px", k + 1, err[k]);
+        }
+        match status[2] {
+            PointStatus::Measured => assert!(err[2] < 0.15, "frame {i}: O_3 off by {} px", err[2]),
+            PointStatus::Lost(reason) => {
+                assert_ne!(reason, LossReason::OutOfImage);
+                lost_frames.push(i);
+            }
+        }
+    }
+    eprintln!("occluded frames {occluded:?}, O_3 reported lost in {lost_frames:?}");
+    // Lost during exactly the occluded frames, within one frame at each end.
+    for i in occluded.start + 1..occluded.end - 1 {
+        assert!(
+            lost_frames.contains(&i),
+            "frame {i} is occluded but O_3 not reported lost"
+        );
+    }
+    assert!(lost_frames
+        .iter()
+        .all(|&i| i + 1 >= occluded.start && i <= occluded.end));
+}
