@@ -121,7 +121,8 @@ mod tests {
         let grid: Vec<(f64, f64)> = (0..5)
             .flat_map(|i| (0..4).map(move |j| (i as f64 * 0.1 - 0.2, j as f64 * 0.1 - 0.15)))
             .collect();
-        for pts in [&grid[..4], &grid[..]] {
+        let corners = [grid[0], grid[3], grid[19], grid[16]];
+        for pts in [&corners[..], &grid[..]] {
             let img: Vec<PixelPoint> = pts.iter().map(|p| apply(&h, *p).unwrap()).collect();
             let got = fit(pts, &img).unwrap();
             for p in pts {

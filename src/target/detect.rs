@@ -397,7 +397,7 @@ mod tests {
             PixelPoint::new(0.0, 10.0),
             PixelPoint::new(10.0, 0.0),
             PixelPoint::new(0.0, 0.0),
-            PixelPoint::new(3.0, 3.0),
+            PixelPoint::new(7.0, 7.0),
         ];
         assert_eq!(order_convex([0, 1, 2, 3], &pts), Some([3, 2, 0, 1]));
         assert_eq!(order_convex([0, 1, 2, 4], &pts), None);

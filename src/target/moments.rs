@@ -419,7 +419,10 @@ mod tests {
             ] {
                 // 0.4% per pixel: across a 50-pixel disk the light changes by 20%.
                 let img = ellipse_image(c, axes, angle, 0.004, polarity);
-                let guess = Matrix2::new(axes.0 * axes.0 / 4.5, 0.0, 0.0, axes.1 * axes.1 / 3.5);
+                // A start like an outline's: 10% off in size, 0.1 rad off in angle, 0.7 px off.
+                let rot = nalgebra::Rotation2::new(angle + 0.1).into_inner();
+                let guess =
+                    rot * Matrix2::new(axes.0 * axes.0 / 4.9, 0.0, 0.0, axes.1 * axes.1 / 3.4) * rot.transpose();
                 let fit = fit_disk(
                     &img,
                     PixelPoint::new(c.0 + 0.6, c.1 - 0.4),
@@ -427,7 +430,7 @@ mod tests {
                     polarity,
                     &DiskFitParams::default(),
                 )
-                .unwrap();
+                .unwrap_or_else(|e| panic!("{polarity:?} {axes:?}: {e}"));
                 let err = (fit.center.u - c.0).hypot(fit.center.v - c.1);
                 assert!(err < 0.02, "{polarity:?} {axes:?}: centre off by {err}");
                 let area = std::f64::consts::PI * axes.0 * axes.1;
