@@ -5,7 +5,7 @@ use avs::geometry::{PixelPoint, Pose, Vec3};
 use avs::sim::trajectory::viewing_pose;
 use avs::sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
 use avs::sim::{render, RenderParams, TrueCamera};
-use avs::target::{detect, LossReason, Params, PointStatus, Polarity, TargetModel, Tracker};
+use avs::target::{detect, LossReason, MarkerDictionary, Params, PointStatus, Polarity, TargetModel, Tracker};
 use rand::{Rng, SeedableRng};
 
 const SIDE: f64 = 0.2;
@@ -451,4 +451,110 @@ fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
     assert!(lost_frames
         .iter()
         .all(|&i| i + 1 >= occluded.start && i <= occluded.end));
+}
+
+fn marker_world(seed: u64) -> World {
+    let bits = avs::bridge::aruco::marker_bits(MarkerDictionary::AprilTag36h11, 17).unwrap();
+    World::build(
+        &WorldSpec {
+            layout: Layout::Wall,
+            clutter: 0.4,
+            variation: 0.4,
+            seed,
+            desired_distance: 1.0,
+            desired_rotation: Vec3::zeros(),
+        },
+        TargetSpec {
+            side: SIDE,
+            kind: TargetKind::Marker { bits },
+        },
+        Polarity::Dark,
+    )
+}
+
+const MARKER: TargetModel = TargetModel::Marker {
+    dictionary: MarkerDictionary::AprilTag36h11,
+    id: 17,
+};
+
+fn marker_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accuracy {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
+    for i in 0..n {
+        let world = marker_world(seed + i as u64);
+        let (camera, pose) = random_view(&mut rng, &world);
+        let image = render(&world, &camera, &pose, &render_params, i as u64);
+        let expected = truth(&camera, &world, &pose).unwrap();
+        match detect(&image, &MARKER, &Params::default(), None) {
+            Ok(found) => {
+                for e in errors(&found.points, &expected) {
+                    sum2 += e * e;
+                    count += 1;
+                    worst = worst.max(e);
+                }
+            }
+            Err(e) => {
+                eprintln!("view {i}: {e}");
+                failures += 1;
+            }
+        }
+    }
+    Accuracy {
+        rms: (sum2 / count.max(1) as f64).sqrt(),
+        worst,
+        failures,
+    }
+}
+
+#[test]
+fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
+    for (name, params, tolerance) in [
+        ("noise-free", RenderParams::default(), 0.03),
+        (
+            "noise 2, blur 0.8",
+            RenderParams {
+                noise_sigma: 2.0,
+                blur_sigma_px: 0.8,
+                ..RenderParams::default()
+            },
+            0.05,
+        ),
+    ] {
+        let acc = marker_accuracy(200, 3000, params);
+        eprintln!(
+            "marker, {name}: RMS {:.4} px, worst {:.4} px, {} failures of 200",
+            acc.rms, acc.worst, acc.failures
+        );
+        assert_eq!(acc.failures, 0, "{name}");
+        assert!(acc.rms <= tolerance, "{name}: RMS {} px", acc.rms);
+    }
+}
+
+#[test]
+fn tracks_a_marker_through_a_turn_and_an_approach() {
+    let world = marker_world(46);
+    let camera = track_camera();
+    let params = RenderParams {
+        noise_sigma: 1.5,
+        blur_sigma_px: 0.6,
+        ..RenderParams::default()
+    };
+    let frames: Vec<Frame> = (0..=90)
+        .map(|i| {
+            let t = i as f64 / 90.0;
+            let pose = viewing_pose(
+                1.6 - 0.9 * t,
+                30f64.to_radians(),
+                1.2,
+                4.0 * (i as f64).to_radians(),
+                (0.0, 0.0),
+            );
+            Frame {
+                image: render(&world, &camera, &pose, &params, i),
+                truth: truth(&camera, &world, &pose).unwrap(),
+            }
+        })
+        .collect();
+    let result = track(&frames, MARKER, [PixelPoint::default(); 4]);
+    assert_tracked("marker turn and approach", &result, 0.15);
 }

@@ -68,6 +68,10 @@ pub fn detect_markers(image: &GrayImage, dictionary: MarkerDictionary) -> Result
     let mut ids: Vector<i32> = Vector::new();
     let mut params = aruco::DetectorParameters::create().cv("DetectorParameters")?;
     params.set_corner_refinement_method(aruco::CORNER_REFINE_NONE);
+    // A marker printed with a one-cell white margin on a darker surface gives two nested
+    // quadrilaterals a cell apart. The default (5% of the perimeter, i.e. a fifth of a
+    // side) drops the inner one, which is the marker; keep both and let decoding decide.
+    params.set_min_marker_distance_rate(0.01);
     let mut rejected: Vector<Vector<Point2f>> = Vector::new();
     aruco::detect_markers(&src, &dict, &mut corners, &mut ids, &params, &mut rejected).cv("detectMarkers")?;
     let mut out = Vec::with_capacity(ids.len());

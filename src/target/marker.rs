@@ -99,7 +99,16 @@ pub fn refine_corners(
         let mut lines = [None; 4];
         let mut side_quality = [(0.0, 0.0); 4];
         for k in 0..4 {
-            let (line, contrast, n) = fit_side(image, corners[k], corners[(k + 1) % 4], cells)?;
+            let (a, b) = (corners[k], corners[(k + 1) % 4]);
+            // One cell measured across this edge: the neighbouring sides' extent along
+            // its normal (on a steep view that is much less than a cell along it).
+            let (du, dv) = (b.u - a.u, b.v - a.v);
+            let len = du.hypot(dv).max(1e-9);
+            let (nu, nv) = (dv / len, -du / len);
+            let across = |p: PixelPoint, q: PixelPoint| ((q.u - p.u) * nu + (q.v - p.v) * nv).abs();
+            let depth =
+                across(corners[(k + 1) % 4], corners[(k + 2) % 4]).min(across(corners[(k + 3) % 4], corners[k]));
+            let (line, contrast, n) = fit_side(image, a, b, depth / cells as f64)?;
             lines[k] = Some(line);
             side_quality[k] = (contrast, n as f64);
         }
@@ -131,8 +140,9 @@ pub fn refine_corners(
     Ok((corners, quality))
 }
 
-/// One side from `a` to `b`: the fitted line, the mean edge contrast, the points used.
-fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cells: usize) -> Result<(Line, f64, usize), EdgeError> {
+/// One side from `a` to `b` (`cell`: a cell's width across it, px): the fitted line, the
+/// mean edge contrast, the points used.
+fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Result<(Line, f64, usize), EdgeError> {
     let (du, dv) = (b.u - a.u, b.v - a.v);
     let len = du.hypot(dv);
     if !(len > 6.0) {
@@ -141,8 +151,7 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cells: usize) -> Re
     let (tu, tv) = (du / len, dv / len);
     // Outward normal for a clockwise-on-screen quadrilateral.
     let (nu, nv) = (tv, -tu);
-    let cell = len / cells as f64;
-    let w = (0.45 * cell).clamp(1.5, 8.0);
+    let w = (0.45 * cell).clamp(1.0, 8.0);
     let step = 0.25;
     let m = (w / step).round() as i64;
     let samples = ((len * 0.76 / 1.5) as usize).clamp(6, 200);
