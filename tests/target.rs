@@ -558,3 +558,53 @@ fn tracks_a_marker_through_a_turn_and_an_approach() {
     let result = track(&frames, MARKER, [PixelPoint::default(); 4]);
     assert_tracked("marker turn and approach", &result, 0.15);
 }
+
+#[test]
+fn bad_frames_give_typed_errors_or_statuses_never_a_panic() {
+    use avs::target::TargetError;
+    let model = disk_model(true, Polarity::Dark);
+    let tiny = image::GrayImage::new(8, 8);
+    assert!(matches!(
+        detect(&tiny, &model, &Params::default(), None),
+        Err(TargetError::BadImage { .. })
+    ));
+    let mut tracker = Tracker::new(model, Params::default(), None);
+    assert!(matches!(tracker.process(&tiny), Err(TargetError::BadImage { .. })));
+    // Uniform, pure noise, saturated: no target.
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+    let noise = image::GrayImage::from_fn(640, 480, |_, _| image::Luma([rng.gen::<u8>()]));
+    for img in [
+        image::GrayImage::new(640, 480),
+        image::GrayImage::from_pixel(640, 480, image::Luma([255])),
+        noise,
+    ] {
+        assert!(matches!(tracker.process(&img), Err(TargetError::NotFound { .. })));
+        assert!(matches!(
+            detect(&img, &MARKER, &Params::default(), None),
+            Err(TargetError::NotFound { .. })
+        ));
+    }
+    // A tracked target that leaves the image: its points are reported out of the image.
+    let (world, model) = symmetric_world(47);
+    let camera = track_camera();
+    let mut tracker = Tracker::new(model, Params::default(), Some(reference(&world, &camera, &model)));
+    let mut left = false;
+    for i in 0..40 {
+        let pose = viewing_pose(1.0, 0.0, 0.0, 0.0, (0.012 * i as f64, 0.0));
+        let image = render(&world, &camera, &pose, &RenderParams::default(), i);
+        match tracker.process(&image) {
+            Ok(obs) => {
+                let expected = truth(&camera, &world, &pose).unwrap();
+                for (k, p) in obs.points.iter().enumerate() {
+                    if p.status == PointStatus::Measured {
+                        assert!(errors(&obs.points.map(|p| p.pixel), &expected)[k] < 0.15);
+                    } else {
+                        left |= p.status == PointStatus::Lost(LossReason::OutOfImage);
+                    }
+                }
+            }
+            Err(e) => assert!(matches!(e, TargetError::NotFound { .. }), "{e}"),
+        }
+    }
+    assert!(left, "a point leaving the image is reported as out of the image");
+}

@@ -525,6 +525,22 @@ impl Scenario {
         Ok(TargetSpec { side: t.side_m, kind })
     }
 
+    /// What the pipeline is told about the target: its design, never the camera.
+    pub fn target_model(&self) -> crate::target::TargetModel {
+        let t = &self.target;
+        match t.kind {
+            TargetKindName::Disks => crate::target::TargetModel::Disks {
+                radius_over_side: t.radius_m / t.side_m,
+                polarity: t.polarity,
+                marked: t.mark,
+            },
+            TargetKindName::Marker => crate::target::TargetModel::Marker {
+                dictionary: t.dictionary,
+                id: t.marker_id,
+            },
+        }
+    }
+
     /// The world of this scenario (the simulator's side).
     pub fn world(&self) -> Result<World, MarkerError> {
         let spec = WorldSpec {

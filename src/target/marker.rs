@@ -152,9 +152,9 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
     // Outward normal for a clockwise-on-screen quadrilateral.
     let (nu, nv) = (tv, -tu);
     let w = (0.45 * cell).clamp(1.0, 8.0);
-    let step = 0.25;
+    let step = 0.5;
     let m = (w / step).round() as i64;
-    let samples = ((len * 0.76 / 1.5) as usize).clamp(6, 200);
+    let samples = ((len * 0.76 / 1.5) as usize).clamp(6, 64);
     let mut points = Vec::with_capacity(samples);
     let mut contrast_sum = 0.0;
     let mut profile = vec![0.0; (2 * m + 1) as usize];

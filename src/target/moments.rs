@@ -178,6 +178,46 @@ impl Plane {
     }
 }
 
+/// Running least-squares sums for a plane `g = a + b du + c dv`.
+#[derive(Debug, Clone, Copy, Default)]
+struct PlaneSums {
+    n: f64,
+    u: f64,
+    v: f64,
+    uu: f64,
+    uv: f64,
+    vv: f64,
+    g: f64,
+    ug: f64,
+    vg: f64,
+}
+
+impl PlaneSums {
+    #[inline]
+    fn add(&mut self, du: f64, dv: f64, g: f64) {
+        self.n += 1.0;
+        self.u += du;
+        self.v += dv;
+        self.uu += du * du;
+        self.uv += du * dv;
+        self.vv += dv * dv;
+        self.g += g;
+        self.ug += du * g;
+        self.vg += dv * g;
+    }
+
+    fn solve(&self) -> Option<Plane> {
+        if self.n < 6.0 {
+            return None;
+        }
+        let ata = Matrix3::new(
+            self.n, self.u, self.v, self.u, self.uu, self.uv, self.v, self.uv, self.vv,
+        );
+        ata.try_inverse()
+            .map(|inv| Plane(inv * Vector3::new(self.g, self.ug, self.vg)))
+    }
+}
+
 /// The `du` interval (relative to the centre) of `du, dv` with `[du dv] M [du dv]^T <= rho2`.
 fn row_span(m: &Matrix2<f64>, dv: f64, rho2: f64) -> Option<(f64, f64)> {
     let b = m[(0, 1)] * dv;
@@ -212,6 +252,8 @@ pub fn fit_disk(
             c = PixelPoint::new(0.5 * (c.u + fit.center.u), 0.5 * (c.v + fit.center.v));
             cov = 0.5 * (cov + fit.covariance);
         }
+        // Settled. (Stopping earlier, with the region a fraction of the gap off, is as good
+        // for a sharp disk, but not for a smeared one the region truncates.)
         if moved < 0.03 && grown < 0.02 {
             // Judged once centred.
             if fit.fill < params.min_fill {
@@ -262,32 +304,29 @@ fn fit_once(
     let raw = image.as_raw();
     let gray = |u: i64, v: i64| raw[(v * w + u) as usize] as f64;
 
-    // Pass 1: ring samples (background) and core samples (disk).
-    let mut ring: Vec<[f32; 3]> = Vec::with_capacity(256);
+    // Pass 1: ring samples (background) and core samples (disk level and fill).
+    let span = |m: &Matrix2<f64>, dv: f64| {
+        row_span(m, dv, 1.0).map(|(a, b)| (((c.u + a).ceil() as i64).max(0), ((c.u + b).floor() as i64).min(w - 1)))
+    };
+    let mut ring: Vec<[f32; 3]> = Vec::with_capacity(512);
+    // Every core pixel enters the disk-level plane; every other one of every other row is
+    // kept to judge the fill (and whether the core can be summed in closed form).
+    let mut core_sums = PlaneSums::default();
     let mut core: Vec<[f32; 3]> = Vec::with_capacity(256);
     for v in v0..=v1 {
         let dv = v as f64 - c.v;
-        let Some((a_out, b_out)) = row_span(&m_out, dv, 1.0) else {
-            continue;
-        };
-        let inner = row_span(&m_in, dv, 1.0);
-        let core_span = row_span(&m_core, dv, 1.0);
-        let (ua, ub) = ((c.u + a_out).ceil() as i64, (c.u + b_out).floor() as i64);
-        for u in ua.max(0)..=ub.min(w - 1) {
-            let du = u as f64 - c.u;
-            let sample = [du as f32, dv as f32, gray(u, v) as f32];
-            if let Some((ca, cb)) = core_span {
-                if du >= ca && du <= cb {
-                    core.push(sample);
-                    continue;
-                }
+        let Some((ua, ub)) = span(&m_out, dv) else { continue };
+        let (ia, ib) = span(&m_in, dv).unwrap_or((ub + 1, ub));
+        let sample = |u: i64| [(u as f64 - c.u) as f32, dv as f32, gray(u, v) as f32];
+        ring.extend((ua..ia.min(ub + 1)).map(sample));
+        ring.extend((ib.max(ua - 1) + 1..=ub).map(sample));
+        if let Some((ca, cb)) = span(&m_core, dv) {
+            for u in ca..=cb {
+                core_sums.add(u as f64 - c.u, dv, gray(u, v));
             }
-            if let Some((ia, ib)) = inner {
-                if du >= ia && du <= ib {
-                    continue;
-                }
+            if v % 2 == 0 {
+                core.extend((ca + (ca & 1)..=cb).step_by(2).map(sample));
             }
-            ring.push(sample);
         }
     }
     let (background, ring_outliers) = Plane::fit_robust(&ring, 6.0).ok_or(FitError::Degenerate)?;
@@ -295,70 +334,88 @@ fn fit_once(
         Polarity::Dark => 1.0,
         Polarity::Light => -1.0,
     };
-    let foreground = if core.len() >= 40 {
-        Plane::fit_robust(&core, 6.0).ok_or(FitError::Degenerate)?.0
+    if core.is_empty() {
+        return Err(FitError::Degenerate);
+    }
+    let foreground = if core_sums.n >= 40.0 {
+        core_sums.solve().ok_or(FitError::Degenerate)?
     } else {
-        if core.is_empty() {
-            return Err(FitError::Degenerate);
-        }
-        let n = core.len() as f64;
-        let mean_i = core.iter().map(|s| s[2] as f64).sum::<f64>() / n;
-        let mean_b = core
-            .iter()
-            .map(|s| background.at(s[0] as f64, s[1] as f64))
-            .sum::<f64>()
-            / n;
+        // `B` is a plane, so its mean over the core is its value at the core's centroid.
+        let n = core_sums.n;
+        let mean_b = background.at(core_sums.u / n, core_sums.v / n);
         if mean_b.abs() < 1e-6 {
             return Err(FitError::LowContrast { contrast: 0.0 });
         }
-        Plane(background.0 * (mean_i / mean_b))
+        Plane(background.0 * (core_sums.g / n / mean_b))
     };
     let contrast = sign * (background.at(0.0, 0.0) - foreground.at(0.0, 0.0));
     if !(contrast >= params.min_contrast) {
         return Err(FitError::LowContrast { contrast });
     }
 
-    // Pass 2: ink moments over the ellipse grown by the gap; fill of the core.
-    let (mut s0, mut su, mut sv, mut suu, mut suv, mut svv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let (mut core_n, mut core_ink) = (0usize, 0usize);
     let min_step = 0.5 * params.min_contrast;
+    let weight = |du: f64, dv: f64, g: f64| {
+        let bg = background.at(du, dv);
+        let step = bg - foreground.at(du, dv);
+        (sign * step >= min_step).then(|| (bg - g) / step)
+    };
+    let fill = core
+        .iter()
+        .filter(|s| weight(s[0] as f64, s[1] as f64, s[2] as f64).is_some_and(|wt| wt > 0.5))
+        .count() as f64
+        / core.len() as f64;
+
+    // Pass 2: ink moments over the ellipse grown by the gap. When the core is all ink it
+    // is summed in closed form with w = 1: `F` is fitted to the core, so its residuals
+    // (the core's deviations of `w` from 1) have zero sum and zero first moments, and only
+    // the edge band between core and gap is visited pixel by pixel.
+    // (A smeared or partly covered disk has a core that is not all ink: visit it too.)
+    let solid = core
+        .iter()
+        .filter(|s| weight(s[0] as f64, s[1] as f64, s[2] as f64).is_some_and(|wt| wt > 0.85))
+        .count() as f64
+        / core.len() as f64;
+    let closed_core = solid > 0.98;
+    let (mut s0, mut su, mut sv, mut suu, mut suv, mut svv) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
     for v in v0..=v1 {
         let dv = v as f64 - c.v;
-        let Some((a, b)) = row_span(&m_in, dv, 1.0) else {
-            continue;
+        let Some((ua, ub)) = span(&m_in, dv) else { continue };
+        let (ca, cb) = match span(&m_core, dv) {
+            Some((ca, cb)) if closed_core && ca <= cb => (ca.max(ua), cb.min(ub)),
+            _ => (ub + 1, ub),
         };
-        let core_span = row_span(&m_core, dv, 1.0);
-        let (ua, ub) = ((c.u + a).ceil() as i64, (c.u + b).floor() as i64);
-        for u in ua.max(0)..=ub.min(w - 1) {
+        let mut pixel = |u: i64| {
             let du = u as f64 - c.u;
-            let bg = background.at(du, dv);
-            let step = bg - foreground.at(du, dv);
-            if sign * step < min_step {
-                continue;
+            if let Some(wt) = weight(du, dv, gray(u, v)) {
+                s0 += wt;
+                su += wt * du;
+                sv += wt * dv;
+                suu += wt * du * du;
+                suv += wt * du * dv;
+                svv += wt * dv * dv;
             }
-            let wt = (bg - gray(u, v)) / step;
-            s0 += wt;
-            su += wt * du;
-            sv += wt * dv;
-            suu += wt * du * du;
-            suv += wt * du * dv;
-            svv += wt * dv * dv;
-            if let Some((ca, cb)) = core_span {
-                if du >= ca && du <= cb {
-                    core_n += 1;
-                    core_ink += usize::from(wt > 0.5);
-                }
-            }
+        };
+        (ua..ca.min(ub + 1)).for_each(&mut pixel);
+        (cb.max(ua - 1) + 1..=ub).for_each(&mut pixel);
+        if ca <= cb {
+            // sum over u in [ca, cb] of 1, du, du^2 with du = u - c.u.
+            let (p, q) = (ca as f64, cb as f64);
+            let n = q - p + 1.0;
+            let s1 = 0.5 * (p + q) * n;
+            let s2 = (q * (q + 1.0) * (2.0 * q + 1.0) - (p - 1.0) * p * (2.0 * p - 1.0)) / 6.0;
+            let sdu = s1 - n * c.u;
+            let sdu2 = s2 - 2.0 * c.u * s1 + n * c.u * c.u;
+            s0 += n;
+            su += sdu;
+            sv += n * dv;
+            suu += sdu2;
+            suv += dv * sdu;
+            svv += n * dv * dv;
         }
     }
     if !(s0 > 1.0) {
         return Err(FitError::Degenerate);
     }
-    let fill = if core_n > 0 {
-        core_ink as f64 / core_n as f64
-    } else {
-        0.0
-    };
     let (mu, mv) = (su / s0, sv / s0);
     let box_var = 1.0 / 12.0;
     let covariance = Matrix2::new(
