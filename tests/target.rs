@@ -99,15 +99,22 @@ struct Accuracy {
     failures: usize,
 }
 
-fn detection_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accuracy {
+/// Detect the target in `n` random views of the worlds `world(seed)`; RMS against truth.
+fn detection_accuracy(
+    n: usize,
+    seed: u64,
+    render_params: RenderParams,
+    world: impl Fn(u64) -> World,
+    model: &TargetModel,
+) -> Accuracy {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
     for i in 0..n {
-        let world = disk_world(seed + i as u64, true, Polarity::Dark);
+        let world = world(seed + i as u64);
         let (camera, pose) = random_view(&mut rng, &world);
         let image = render(&world, &camera, &pose, &render_params, i as u64);
         let expected = truth(&camera, &world, &pose).unwrap();
-        match detect(&image, &disk_model(true, Polarity::Dark), &Params::default(), None) {
+        match detect(&image, model, &Params::default(), None) {
             Ok(found) => {
                 for e in errors(&found.points, &expected) {
                     sum2 += e * e;
@@ -128,9 +135,14 @@ fn detection_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accur
     }
 }
 
+fn disk_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accuracy {
+    let world = |s| disk_world(s, true, Polarity::Dark);
+    detection_accuracy(n, seed, render_params, world, &disk_model(true, Polarity::Dark))
+}
+
 #[test]
 fn disk_detection_is_sub_pixel_accurate_noise_free() {
-    let acc = detection_accuracy(200, 1000, RenderParams::default());
+    let acc = disk_accuracy(200, 1000, RenderParams::default());
     eprintln!(
         "noise-free: RMS {:.4} px, worst {:.4} px, {} failures of 200",
         acc.rms, acc.worst, acc.failures
@@ -146,7 +158,7 @@ fn disk_detection_is_sub_pixel_accurate_with_noise_and_blur() {
         blur_sigma_px: 0.8,
         ..RenderParams::default()
     };
-    let acc = detection_accuracy(200, 2000, params);
+    let acc = disk_accuracy(200, 2000, params);
     eprintln!(
         "noise 2, blur 0.8: RMS {:.4} px, worst {:.4} px, {} failures of 200",
         acc.rms, acc.worst, acc.failures
@@ -477,35 +489,6 @@ const MARKER: TargetModel = TargetModel::Marker {
     id: 17,
 };
 
-fn marker_accuracy(n: usize, seed: u64, render_params: RenderParams) -> Accuracy {
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
-    let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
-    for i in 0..n {
-        let world = marker_world(seed + i as u64);
-        let (camera, pose) = random_view(&mut rng, &world);
-        let image = render(&world, &camera, &pose, &render_params, i as u64);
-        let expected = truth(&camera, &world, &pose).unwrap();
-        match detect(&image, &MARKER, &Params::default(), None) {
-            Ok(found) => {
-                for e in errors(&found.points, &expected) {
-                    sum2 += e * e;
-                    count += 1;
-                    worst = worst.max(e);
-                }
-            }
-            Err(e) => {
-                eprintln!("view {i}: {e}");
-                failures += 1;
-            }
-        }
-    }
-    Accuracy {
-        rms: (sum2 / count.max(1) as f64).sqrt(),
-        worst,
-        failures,
-    }
-}
-
 #[test]
 fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
     for (name, params, tolerance) in [
@@ -520,7 +503,7 @@ fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
             0.05,
         ),
     ] {
-        let acc = marker_accuracy(200, 3000, params);
+        let acc = detection_accuracy(200, 3000, params, marker_world, &MARKER);
         eprintln!(
             "marker, {name}: RMS {:.4} px, worst {:.4} px, {} failures of 200",
             acc.rms, acc.worst, acc.failures
