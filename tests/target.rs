@@ -237,6 +237,32 @@ struct Frame {
     truth: [PixelPoint; 4],
 }
 
+/// Noise and blur of the tracking sequences.
+const TRACKING_RENDER: RenderParams = RenderParams {
+    samples_per_pixel: 16,
+    noise_sigma: 1.5,
+    shot_noise: 0.0,
+    blur_sigma_px: 0.6,
+    gain: 1.0,
+    offset: 0.0,
+    vignetting: 0.0,
+    uneven_light: 0.0,
+    seed: 0,
+};
+
+/// Frames `0..=last` rendered at `pose_at(i)` with [`TRACKING_RENDER`], with their truth.
+fn sequence(world: &World, camera: &TrueCamera, last: u64, pose_at: impl Fn(u64) -> Pose) -> Vec<Frame> {
+    (0..=last)
+        .map(|i| {
+            let pose = pose_at(i);
+            Frame {
+                image: render(world, camera, &pose, &TRACKING_RENDER, i),
+                truth: truth(camera, world, &pose).unwrap(),
+            }
+        })
+        .collect()
+}
+
 fn track_camera() -> TrueCamera {
     TrueCamera::new(640, 480, [760.0, 3.0, 745.0, 330.0, 228.0])
 }
@@ -290,27 +316,16 @@ fn symmetric_world(seed: u64) -> (World, TargetModel) {
 fn tracks_a_full_turn_about_the_optical_axis_without_swapping_labels() {
     let (world, model) = symmetric_world(41);
     let camera = track_camera();
-    let params = RenderParams {
-        noise_sigma: 1.5,
-        blur_sigma_px: 0.6,
-        ..RenderParams::default()
-    };
     // 4 degrees per frame: a full turn in 90 frames, tilted 25 degrees.
-    let frames: Vec<Frame> = (0..=90)
-        .map(|i| {
-            let pose = viewing_pose(
-                1.1,
-                25f64.to_radians(),
-                0.7,
-                (4.0 * i as f64).to_radians(),
-                (0.02, -0.01),
-            );
-            Frame {
-                image: render(&world, &camera, &pose, &params, i),
-                truth: truth(&camera, &world, &pose).unwrap(),
-            }
-        })
-        .collect();
+    let frames = sequence(&world, &camera, 90, |i| {
+        viewing_pose(
+            1.1,
+            25f64.to_radians(),
+            0.7,
+            (4.0 * i as f64).to_radians(),
+            (0.02, -0.01),
+        )
+    });
     let result = track(&frames, model, reference(&world, &camera, &model));
     assert_tracked("full turn", &result, 0.15);
 }
@@ -319,27 +334,16 @@ fn tracks_a_full_turn_about_the_optical_axis_without_swapping_labels() {
 fn tracks_a_threefold_change_of_scale() {
     let (world, model) = symmetric_world(42);
     let camera = track_camera();
-    let params = RenderParams {
-        noise_sigma: 1.5,
-        blur_sigma_px: 0.6,
-        ..RenderParams::default()
-    };
     // From 1.8 m to 0.6 m and back out to 1.2 m, while turning a little.
-    let frames: Vec<Frame> = (0..=120)
-        .map(|i| {
-            let t = i as f64 / 120.0;
-            let d = if t < 0.75 {
-                1.8 - 1.2 * t / 0.75
-            } else {
-                0.6 + 0.6 * (t - 0.75) / 0.25
-            };
-            let pose = viewing_pose(d, 20f64.to_radians(), 2.0, 0.3 * t, (0.0, 0.0));
-            Frame {
-                image: render(&world, &camera, &pose, &params, i),
-                truth: truth(&camera, &world, &pose).unwrap(),
-            }
-        })
-        .collect();
+    let frames = sequence(&world, &camera, 120, |i| {
+        let t = i as f64 / 120.0;
+        let d = if t < 0.75 {
+            1.8 - 1.2 * t / 0.75
+        } else {
+            0.6 + 0.6 * (t - 0.75) / 0.25
+        };
+        viewing_pose(d, 20f64.to_radians(), 2.0, 0.3 * t, (0.0, 0.0))
+    });
     let result = track(&frames, model, reference(&world, &camera, &model));
     assert_tracked("threefold scale", &result, 0.15);
 }
@@ -387,13 +391,11 @@ fn tracks_through_a_lighting_ramp() {
             let t = i as f64 / 80.0;
             let gain = 1.1 - 0.85 * (std::f64::consts::PI * t).sin();
             let params = RenderParams {
-                noise_sigma: 1.5,
-                blur_sigma_px: 0.6,
                 gain,
                 uneven_light: 0.6,
                 vignetting: 0.3,
                 seed: 5,
-                ..RenderParams::default()
+                ..TRACKING_RENDER
             };
             let pose = viewing_pose(1.2, 30f64.to_radians(), 1.0, 0.5 * t, (0.03 * t, 0.0));
             Frame {
@@ -410,11 +412,7 @@ fn tracks_through_a_lighting_ramp() {
 fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
     let (world, model) = symmetric_world(45);
     let camera = track_camera();
-    let params = RenderParams {
-        noise_sigma: 1.5,
-        blur_sigma_px: 0.6,
-        ..RenderParams::default()
-    };
+    let params = TRACKING_RENDER;
     let occluded = 15..25;
     let frames: Vec<Frame> = (0..45)
         .map(|i| {
@@ -517,27 +515,16 @@ fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
 fn tracks_a_marker_through_a_turn_and_an_approach() {
     let world = marker_world(46);
     let camera = track_camera();
-    let params = RenderParams {
-        noise_sigma: 1.5,
-        blur_sigma_px: 0.6,
-        ..RenderParams::default()
-    };
-    let frames: Vec<Frame> = (0..=90)
-        .map(|i| {
-            let t = i as f64 / 90.0;
-            let pose = viewing_pose(
-                1.6 - 0.9 * t,
-                30f64.to_radians(),
-                1.2,
-                4.0 * (i as f64).to_radians(),
-                (0.0, 0.0),
-            );
-            Frame {
-                image: render(&world, &camera, &pose, &params, i),
-                truth: truth(&camera, &world, &pose).unwrap(),
-            }
-        })
-        .collect();
+    let frames = sequence(&world, &camera, 90, |i| {
+        let t = i as f64 / 90.0;
+        viewing_pose(
+            1.6 - 0.9 * t,
+            30f64.to_radians(),
+            1.2,
+            4.0 * (i as f64).to_radians(),
+            (0.0, 0.0),
+        )
+    });
     let result = track(&frames, MARKER, [PixelPoint::default(); 4]);
     assert_tracked("marker turn and approach", &result, 0.15);
 }
