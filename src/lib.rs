@@ -18,7 +18,9 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bridge;
+pub mod edge;
 pub mod geometry;
 pub mod scenario;
 pub mod sim;
 pub mod target;
+pub mod vanishing;

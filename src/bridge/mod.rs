@@ -3,6 +3,7 @@
 
 pub mod aruco;
 pub mod blobs;
+pub mod lines;
 
 /// An OpenCV call failed.
 #[derive(Debug, thiserror::Error)]

@@ -9,6 +9,7 @@
 //! * **Poses** are named `b_from_a`: `point_in_b = b_from_a * point_in_a`.
 //!   The paper's `(R, x_f)` of (2), `m_bar = R m_bar* + x_f`, is `camera_from_desired`.
 
+pub mod conditioning;
 pub mod conic;
 pub mod homography;
 pub mod intrinsics;
@@ -16,6 +17,7 @@ pub mod points;
 pub mod se3;
 pub mod so3;
 
+pub use conditioning::Conditioning;
 pub use intrinsics::Intrinsics;
 pub use points::{HomogeneousPixel, NormalizedPoint, PixelPoint};
 pub use se3::{Pose, Twist};

@@ -111,6 +111,56 @@ impl Truth {
     }
 }
 
+/// How much of each line family the camera sees: per family of `world.families`, the
+/// image length (px) of world edges along it that are inside the image (`margin` px from
+/// the border) and show a contrast: the albedos seen 1.5 px to either side of the edge
+/// differ by at least 0.05. Occlusion is accounted for, since both sides are cast as rays.
+pub fn visible_family_lengths(world: &World, camera: &TrueCamera, camera_from_world: &Pose, margin: f64) -> Vec<f64> {
+    let scene = super::render::raster::Scene::new(world, camera, camera_from_world);
+    let k = camera.true_intrinsics();
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let mut lengths = vec![0.0; world.families.len()];
+    for surface in &world.surfaces {
+        for (a, b) in surface.edges() {
+            let dir = (b - a).normalize();
+            let Some(family) = world
+                .families
+                .iter()
+                .position(|f| f.direction_in_world.cross(&dir).norm() < 1e-9)
+            else {
+                continue;
+            };
+            let steps = 200;
+            let mut previous: Option<PixelPoint> = None;
+            for i in 0..=steps {
+                let x = a + (b - a) * (i as f64 / steps as f64);
+                let xc = camera_from_world.transform_point(&x);
+                if !(xc[2] > 1e-3) {
+                    previous = None;
+                    continue;
+                }
+                let p = k.project(&xc);
+                let inside = p.u >= margin && p.v >= margin && p.u <= w - 1.0 - margin && p.v <= h - 1.0 - margin;
+                if let (Some(q), true) = (previous, inside) {
+                    let (du, dv) = (p.u - q.u, p.v - q.v);
+                    let len = du.hypot(dv);
+                    if len > 0.0 {
+                        let (nu, nv) = (-dv / len * 1.5, du / len * 1.5);
+                        let (mu, mv) = (0.5 * (p.u + q.u), 0.5 * (p.v + q.v));
+                        let left = scene.sample(mu + nu, mv + nv).albedo;
+                        let right = scene.sample(mu - nu, mv - nv).albedo;
+                        if (left - right).abs() >= 0.05 {
+                            lengths[family] += len;
+                        }
+                    }
+                }
+                previous = inside.then_some(p);
+            }
+        }
+    }
+    lengths
+}
+
 /// The unknown constants of the adaptive controller, from `A` and `z1*` (paper (34), (33)).
 ///
 /// With `m_1 = A^-1 p_1 = [b1 u + b2 v + b4, b3 v + b5, 1]` and `c = m_1 x w_c`, (31) gives

@@ -368,6 +368,60 @@ impl Surface {
         self.center + self.axes[0] * s1 + self.axes[1] * s2
     }
 
+    /// The straight edges this surface shows (its border and its texture's edges), as
+    /// world-coordinate segments with their unit direction. Clutter is left out.
+    pub fn edges(&self) -> Vec<(Vec3, Vec3)> {
+        let [h1, h2] = self.half;
+        let mut out = vec![
+            (self.point(-h1, -h2), self.point(h1, -h2)),
+            (self.point(h1, -h2), self.point(h1, h2)),
+            (self.point(h1, h2), self.point(-h1, h2)),
+            (self.point(-h1, h2), self.point(-h1, -h2)),
+        ];
+        match &self.pattern {
+            Pattern::Checker { size, .. } => {
+                for k in (-(h1 / size).floor() as i64)..=((h1 / size).floor() as i64) {
+                    let s1 = k as f64 * size;
+                    out.push((self.point(s1, -h2), self.point(s1, h2)));
+                }
+                for k in (-(h2 / size).floor() as i64)..=((h2 / size).floor() as i64) {
+                    let s2 = k as f64 * size;
+                    out.push((self.point(-h1, s2), self.point(h1, s2)));
+                }
+            }
+            Pattern::Stripes {
+                period, edge_normal, ..
+            } => {
+                // Lines n . s = k period / 2, clipped to the rectangle.
+                let (n, t) = (*edge_normal, [edge_normal[1], -edge_normal[0]]);
+                let reach = h1 * n[0].abs() + h2 * n[1].abs();
+                let half_period = period / 2.0;
+                for k in (-(reach / half_period).floor() as i64)..=((reach / half_period).floor() as i64) {
+                    let c = k as f64 * half_period;
+                    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+                    for (axis, h) in [(0, h1), (1, h2)] {
+                        let base = c * n[axis];
+                        if t[axis].abs() < 1e-12 {
+                            if base.abs() > h {
+                                lo = f64::INFINITY;
+                            }
+                        } else {
+                            let (a, b) = ((-h - base) / t[axis], (h - base) / t[axis]);
+                            lo = lo.max(a.min(b));
+                            hi = hi.min(a.max(b));
+                        }
+                    }
+                    if lo < hi {
+                        let at = |tau: f64| self.point(c * n[0] + tau * t[0], c * n[1] + tau * t[1]);
+                        out.push((at(lo), at(hi)));
+                    }
+                }
+            }
+            _ => {}
+        }
+        out
+    }
+
     /// The four corners in world coordinates.
     pub fn corners(&self) -> [Vec3; 4] {
         let [h1, h2] = self.half;

@@ -16,6 +16,7 @@ use super::{
     MARK_FRACTION, MARK_RADIUS_RATIO, MODEL_CORNERS,
 };
 use crate::bridge::blobs::{self, Outline, ThresholdParams};
+use crate::edge::bilinear;
 use crate::geometry::conic::{image_conic, square_centers_from_conics};
 use crate::geometry::homography::{apply, square_to_quad};
 use crate::geometry::{Mat3, PixelPoint};
@@ -322,23 +323,6 @@ pub(crate) fn corrected_centers(fits: &[DiskFit; 4], iterations: usize) -> [Pixe
         }
     }
     fits.map(|f| f.center)
-}
-
-/// Bilinear gray level at a sub-pixel position; `None` outside the image.
-pub(crate) fn bilinear(image: &GrayImage, p: PixelPoint) -> Option<f64> {
-    let (w, h) = (image.width() as i64, image.height() as i64);
-    let (u0, v0) = (p.u.floor(), p.v.floor());
-    let (fu, fv) = (p.u - u0, p.v - v0);
-    let (u0, v0) = (u0 as i64, v0 as i64);
-    if u0 < 0 || v0 < 0 || u0 + 1 >= w || v0 + 1 >= h {
-        return None;
-    }
-    let raw = image.as_raw();
-    let g = |u: i64, v: i64| raw[(v * w + u) as usize] as f64;
-    Some(
-        (1.0 - fv) * ((1.0 - fu) * g(u0, v0) + fu * g(u0 + 1, v0))
-            + fv * ((1.0 - fu) * g(u0, v0 + 1) + fu * g(u0 + 1, v0 + 1)),
-    )
 }
 
 /// Which side carries the mark: `k` such that the mark lies 35% of the way from the

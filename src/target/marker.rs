@@ -15,10 +15,11 @@
 //! at the corners. Straight lines stay straight under perspective, so nothing here
 //! depends on the camera.
 
-use super::detect::{bilinear, Detection};
+use super::detect::Detection;
 use super::{MarkerDictionary, PointQuality, TargetError};
 use crate::bridge::aruco;
-use crate::geometry::{PixelPoint, Vec3};
+use crate::edge::{bilinear, fit_line_robust, locate_step, Line2};
+use crate::geometry::PixelPoint;
 use image::GrayImage;
 
 /// Why the edges of a marker could not be measured.
@@ -42,49 +43,6 @@ pub enum EdgeError {
 const MIN_EDGE_CONTRAST: f64 = 15.0;
 /// Largest RMS distance of edge points from their line, px.
 const MAX_EDGE_RMS: f64 = 0.6;
-
-/// A line `n . x = c` with unit `n`.
-#[derive(Debug, Clone, Copy)]
-struct Line {
-    n: (f64, f64),
-    c: f64,
-}
-
-impl Line {
-    /// Total least squares through points; `None` if fewer than two or coincident.
-    fn fit(points: &[(f64, f64)]) -> Option<Line> {
-        let k = points.len() as f64;
-        if points.len() < 2 {
-            return None;
-        }
-        let (mx, my) = points.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 / k, a.1 + p.1 / k));
-        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-        for p in points {
-            let (dx, dy) = (p.0 - mx, p.1 - my);
-            sxx += dx * dx;
-            sxy += dx * dy;
-            syy += dy * dy;
-        }
-        // Normal = eigenvector of the smaller eigenvalue of the scatter matrix.
-        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy); // direction of the line
-        let n = (-angle.sin(), angle.cos());
-        Some(Line {
-            n,
-            c: n.0 * mx + n.1 * my,
-        })
-    }
-
-    fn distance(&self, p: (f64, f64)) -> f64 {
-        self.n.0 * p.0 + self.n.1 * p.1 - self.c
-    }
-
-    fn meet(&self, other: &Line) -> Option<PixelPoint> {
-        let a = Vec3::new(self.n.0, self.n.1, -self.c);
-        let b = Vec3::new(other.n.0, other.n.1, -other.c);
-        let x = a.cross(&b);
-        (x[2].abs() > 1e-9).then(|| PixelPoint::new(x[0] / x[2], x[1] / x[2]))
-    }
-}
 
 /// Measured corners of a marker from approximate ones (in order, clockwise on screen),
 /// dark border on a light surround. `cells` is the marker's cells per side.
@@ -142,7 +100,7 @@ pub fn refine_corners(
 
 /// One side from `a` to `b` (`cell`: a cell's width across it, px): the fitted line, the
 /// mean edge contrast, the points used.
-fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Result<(Line, f64, usize), EdgeError> {
+fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Result<(Line2, f64, usize), EdgeError> {
     let (du, dv) = (b.u - a.u, b.v - a.v);
     let len = du.hypot(dv);
     if !(len > 6.0) {
@@ -165,25 +123,14 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
             let t = (i as i64 - m) as f64 * step;
             *slot = bilinear(image, PixelPoint::new(pu + t * nu, pv + t * nv)).ok_or(EdgeError::OutOfImage)?;
         }
-        // End levels from the outer fifth of each half.
-        let tail = ((m as f64 * 0.2).ceil() as usize).max(1);
-        let n = profile.len();
-        let inside = profile[..tail].iter().sum::<f64>() / tail as f64;
-        let outside = profile[n - tail..].iter().sum::<f64>() / tail as f64;
-        let contrast = outside - inside;
-        if contrast < MIN_EDGE_CONTRAST {
+        // Dark border inside, light surround outside: the step rises outward.
+        let Some(edge) = locate_step(&profile, step, MIN_EDGE_CONTRAST) else {
+            continue;
+        };
+        if edge.contrast < 0.0 || edge.offset.abs() > w {
             continue;
         }
-        // Trapezoid integral of the normalized step over [-w, w].
-        let mut area = 0.0;
-        for i in 0..n - 1 {
-            let (y0, y1) = ((profile[i] - inside) / contrast, (profile[i + 1] - inside) / contrast);
-            area += 0.5 * (y0 + y1) * step;
-        }
-        let t_e = m as f64 * step - area;
-        if t_e.abs() > w {
-            continue;
-        }
+        let (contrast, t_e) = (edge.contrast, edge.offset);
         contrast_sum += contrast;
         points.push((pu + t_e * nu, pv + t_e * nv));
     }
@@ -195,25 +142,12 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
         };
         return Err(EdgeError::LowContrast(mean));
     }
-    let mut line = Line::fit(&points).ok_or(EdgeError::Degenerate)?;
-    // Once more without the outliers (a speck of dirt, a reflection).
-    let mut dist: Vec<f64> = points.iter().map(|p| line.distance(*p).abs()).collect();
-    let mid = dist.len() / 2;
-    let mad = *dist.select_nth_unstable_by(mid, |x, y| x.total_cmp(y)).1;
-    let limit = (3.0 * 1.4826 * mad).max(0.15);
-    let kept: Vec<(f64, f64)> = points
-        .iter()
-        .copied()
-        .filter(|p| line.distance(*p).abs() <= limit)
-        .collect();
-    if kept.len() >= 4 && kept.len() < points.len() {
-        line = Line::fit(&kept).ok_or(EdgeError::Degenerate)?;
-    }
-    let rms = (kept.iter().map(|p| line.distance(*p).powi(2)).sum::<f64>() / kept.len().max(1) as f64).sqrt();
+    let fit = fit_line_robust(&points, 0.15).ok_or(EdgeError::Degenerate)?;
+    let (line, rms) = (fit.line, fit.rms);
     if rms > MAX_EDGE_RMS {
         return Err(EdgeError::NotStraight(rms));
     }
-    Ok((line, contrast_sum / points.len() as f64, kept.len()))
+    Ok((line, contrast_sum / points.len() as f64, fit.kept))
 }
 
 /// Find marker `id` of `dictionary` and measure its corners.

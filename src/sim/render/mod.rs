@@ -6,8 +6,10 @@
 //!    camera wins, no hit is sky. Nothing is projected, so geometry behind the camera or
 //!    across the near plane cannot make artefacts.
 //! 2. **Anti-aliasing**: albedo is sampled at every pixel corner; a pixel whose four
-//!    corners agree is uniform, any other gets an `n x n` stratified grid
-//!    (`n = ceil(sqrt(samples_per_pixel))`), i.e. a box filter over the pixel's area.
+//!    corners agree is uniform, any other gets `n^2` samples (`n = ceil(sqrt(samples_per_pixel))`)
+//!    in an n-rooks pattern jittered by a hash of the pixel, i.e. an unbiased box filter over
+//!    the pixel's area whose error is noise (a regular grid would snap near-vertical and
+//!    near-horizontal edges to `1/n` px, which straight-line measurements notice).
 //!    Textures are piecewise constant, so this is exact away from features thinner than a
 //!    pixel; they are kept at least a few millimetres wide.
 //! 3. **Light and sensor** ([`sensor`]): smooth illumination over the world (uneven light),

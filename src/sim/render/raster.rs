@@ -154,6 +154,13 @@ impl<'a> Scene<'a> {
         out.sort_by(|x, y| x.min_depth.total_cmp(&y.min_depth));
     }
 
+    /// The sample seen through pixel coordinates `(u, v)` (one ray; for oracles, not speed).
+    pub fn sample(&self, u: f64, v: f64) -> Sample {
+        let mut candidates = Vec::new();
+        self.candidates(u - 0.01, u + 0.01, v - 0.01, v + 0.01, &mut candidates);
+        self.sample_among(u, v, &candidates)
+    }
+
     /// Cast the ray through pixel coordinates `(u, v)` against the given candidates.
     #[inline]
     fn sample_among(&self, u: f64, v: f64, candidates: &[Candidate]) -> Sample {
@@ -204,6 +211,15 @@ pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, pa
     let light = LightField::new(params);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let n = (params.samples_per_pixel.max(1) as f64).sqrt().ceil() as usize;
+    // A lattice stride coprime with n^2 near its golden section, for the n-rooks rows.
+    let stride_rooks = {
+        let nn = n * n;
+        let mut p = ((nn as f64 * 0.618) as usize).max(1);
+        while gcd(p, nn) != 1 {
+            p += 1;
+        }
+        p
+    };
     let mut out = vec![0f32; w * h];
     // Pixel (c, r) covers [c - 0.5, c + 0.5] x [r - 0.5, r + 0.5]; corner (i, j) is at (i - 0.5, j - 0.5).
     out.par_chunks_mut(w * TILE).enumerate().for_each(|(band, rows)| {
@@ -242,15 +258,24 @@ pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, pa
                     } else if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 {
                         a.0
                     } else {
+                        // `N = n^2` samples, one in each of N columns and N rows of the
+                        // pixel (n-rooks, the rows a scrambled lattice), jittered within
+                        // their cell by a hash of the pixel: an unbiased box filter whose
+                        // error is noise, not a quantization of edge positions to 1/n px
+                        // (which a regular n x n grid makes for near-axis-aligned edges).
+                        let nn = n * n;
+                        let hash = splitmix64(((r as u64) << 32) ^ c as u64 ^ 0x05ee_d0fa_11a5);
+                        let offset = (hash % nn as u64) as usize;
                         let mut sum = 0.0f32;
-                        for sj in 0..n {
-                            let v = r as f64 - 0.5 + (sj as f64 + 0.5) / n as f64;
-                            for si in 0..n {
-                                let u = c as f64 - 0.5 + (si as f64 + 0.5) / n as f64;
-                                sum += scene.sample_among(u, v, &candidates).albedo;
-                            }
+                        for k in 0..nn {
+                            let h = splitmix64(hash ^ (k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+                            let (jx, jy) = ((h & 0xffff) as f64 / 65536.0, ((h >> 16) & 0xffff) as f64 / 65536.0);
+                            let row = (k * stride_rooks + offset) % nn;
+                            let u = c as f64 - 0.5 + (k as f64 + jx) / nn as f64;
+                            let v = r as f64 - 0.5 + (row as f64 + jy) / nn as f64;
+                            sum += scene.sample_among(u, v, &candidates).albedo;
                         }
-                        sum / (n * n) as f32
+                        sum / nn as f32
                     };
                     rows[j * w + c] = albedo * illum;
                 }
@@ -295,4 +320,19 @@ impl LightField {
         let f: f64 = self.waves.iter().map(|(k, p, wt)| wt * (k.dot(&x) + p).cos()).sum();
         (1.0 + self.amplitude * f).max(0.05) as f32
     }
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
+fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
 }

@@ -1,0 +1,198 @@
+//! Sub-pixel straight edges, shared by the stages that measure them (the marker's border in
+//! `target`, the scene's line segments in `vanishing`): bilinear sampling, the
+//! area-under-step edge locator and a robust total-least-squares line.
+//!
+//! Across a straight step from `I_0` to `I_1` blurred by any symmetric PSF, sampled on
+//! `t in [-w, w]` with only this edge inside, the edge sits at
+//!
+//! ```text
+//!   t_e = w - integral_{-w}^{w} (I(t) - I_0) / (I_1 - I_0) dt
+//! ```
+//!
+//! (the area under the normalized step). Unlike a gradient-peak fit it has no bias for a
+//! symmetric blur and uses every sample, so noise averages down.
+
+use crate::geometry::{PixelPoint, Vec3};
+use image::GrayImage;
+
+/// Bilinear gray level at a sub-pixel position; `None` outside the image.
+#[inline]
+pub fn bilinear(image: &GrayImage, p: PixelPoint) -> Option<f64> {
+    let (w, h) = (image.width() as i64, image.height() as i64);
+    let (u0, v0) = (p.u.floor(), p.v.floor());
+    let (fu, fv) = (p.u - u0, p.v - v0);
+    let (u0, v0) = (u0 as i64, v0 as i64);
+    if u0 < 0 || v0 < 0 || u0 + 1 >= w || v0 + 1 >= h {
+        return None;
+    }
+    let raw = image.as_raw();
+    let g = |u: i64, v: i64| raw[(v * w + u) as usize] as f64;
+    Some(
+        (1.0 - fv) * ((1.0 - fu) * g(u0, v0) + fu * g(u0 + 1, v0))
+            + fv * ((1.0 - fu) * g(u0, v0 + 1) + fu * g(u0 + 1, v0 + 1)),
+    )
+}
+
+/// A step edge located on a profile.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepEdge {
+    /// Position along the profile from its centre, in profile units.
+    pub offset: f64,
+    /// `I_1 - I_0` (end level minus start level), gray levels; its sign is the polarity.
+    pub contrast: f64,
+}
+
+/// The step edge of `profile` (samples `step` apart, centred on the middle sample) by the
+/// area under the normalized step; end levels from the outer fifth of each half. `None`
+/// when the contrast is below `min_contrast` or the edge falls outside the profile.
+pub fn locate_step(profile: &[f64], step: f64, min_contrast: f64) -> Option<StepEdge> {
+    let n = profile.len();
+    if n < 5 {
+        return None;
+    }
+    let half = (n - 1) as f64 * 0.5 * step;
+    let tail = (((n - 1) / 2) as f64 * 0.2).ceil().max(1.0) as usize;
+    let start = profile[..tail].iter().sum::<f64>() / tail as f64;
+    let end = profile[n - tail..].iter().sum::<f64>() / tail as f64;
+    let contrast = end - start;
+    if !(contrast.abs() >= min_contrast) {
+        return None;
+    }
+    // Trapezoid integral of the normalized step over [-w, w].
+    let mut area = 0.0;
+    for pair in profile.windows(2) {
+        area += 0.5 * ((pair[0] - start) + (pair[1] - start)) / contrast * step;
+    }
+    let offset = half - area;
+    (offset.abs() < half).then_some(StepEdge { offset, contrast })
+}
+
+/// A line `n . x = c` with unit normal `n`, in pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Line2 {
+    /// Unit normal.
+    pub n: (f64, f64),
+    /// Offset.
+    pub c: f64,
+}
+
+impl Line2 {
+    /// Total least squares through points; `None` if fewer than two.
+    pub fn fit(points: &[(f64, f64)]) -> Option<Line2> {
+        if points.len() < 2 {
+            return None;
+        }
+        let k = points.len() as f64;
+        let (mx, my) = points.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0 / k, a.1 + p.1 / k));
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for p in points {
+            let (dx, dy) = (p.0 - mx, p.1 - my);
+            sxx += dx * dx;
+            sxy += dx * dy;
+            syy += dy * dy;
+        }
+        // Direction = eigenvector of the larger eigenvalue of the scatter matrix.
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let n = (-angle.sin(), angle.cos());
+        Some(Line2 {
+            n,
+            c: n.0 * mx + n.1 * my,
+        })
+    }
+
+    /// Signed distance of a point.
+    #[inline]
+    pub fn distance(&self, p: (f64, f64)) -> f64 {
+        self.n.0 * p.0 + self.n.1 * p.1 - self.c
+    }
+
+    /// Unit direction `(n_2, -n_1)`.
+    pub fn direction(&self) -> (f64, f64) {
+        (self.n.1, -self.n.0)
+    }
+
+    /// Homogeneous line `l` with `l . [u, v, 1] = ` signed distance.
+    pub fn homogeneous(&self) -> Vec3 {
+        Vec3::new(self.n.0, self.n.1, -self.c)
+    }
+
+    /// Foot of the perpendicular from `p`.
+    pub fn project(&self, p: PixelPoint) -> PixelPoint {
+        let d = self.distance((p.u, p.v));
+        PixelPoint::new(p.u - d * self.n.0, p.v - d * self.n.1)
+    }
+
+    /// Where two lines meet; `None` if (nearly) parallel.
+    pub fn meet(&self, other: &Line2) -> Option<PixelPoint> {
+        let x = self.homogeneous().cross(&other.homogeneous());
+        (x[2].abs() > 1e-9).then(|| PixelPoint::new(x[0] / x[2], x[1] / x[2]))
+    }
+}
+
+/// A line fitted to edge points, once more without outliers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LineFit {
+    /// The line.
+    pub line: Line2,
+    /// RMS distance of the kept points, px.
+    pub rms: f64,
+    /// Points kept.
+    pub kept: usize,
+}
+
+/// TLS line through `points`, refitted without the points farther than
+/// `max(3 * 1.4826 * MAD, floor)` (a speck of dirt, a reflection, a crossing edge).
+pub fn fit_line_robust(points: &[(f64, f64)], floor: f64) -> Option<LineFit> {
+    let mut line = Line2::fit(points)?;
+    let mut dist: Vec<f64> = points.iter().map(|p| line.distance(*p).abs()).collect();
+    let mid = dist.len() / 2;
+    let mad = *dist.select_nth_unstable_by(mid, |x, y| x.total_cmp(y)).1;
+    let limit = (3.0 * 1.4826 * mad).max(floor);
+    let kept: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|p| line.distance(*p).abs() <= limit)
+        .collect();
+    if kept.len() >= 2 && kept.len() < points.len() {
+        line = Line2::fit(&kept)?;
+    }
+    let rms = (kept.iter().map(|p| line.distance(*p).powi(2)).sum::<f64>() / kept.len().max(1) as f64).sqrt();
+    Some(LineFit {
+        line,
+        rms,
+        kept: kept.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_locator_finds_a_blurred_step_of_either_polarity() {
+        // A step at t = 0.37 blurred into a linear ramp of width 2 (symmetric PSF).
+        let step = 0.5;
+        let at = |t: f64, lo: f64, hi: f64| {
+            let s = ((t - 0.37) / 2.0 + 0.5).clamp(0.0, 1.0);
+            lo + (hi - lo) * s
+        };
+        for (lo, hi) in [(40.0, 200.0), (210.0, 30.0)] {
+            let profile: Vec<f64> = (-8..=8).map(|i| at(i as f64 * step, lo, hi)).collect();
+            let e = locate_step(&profile, step, 10.0).unwrap();
+            assert!((e.offset - 0.37).abs() < 1e-9, "{e:?}");
+            assert!((e.contrast - (hi - lo)).abs() < 1e-9);
+        }
+        let flat = vec![100.0; 17];
+        assert!(locate_step(&flat, step, 10.0).is_none());
+    }
+
+    #[test]
+    fn robust_fit_ignores_an_outlier() {
+        let mut pts: Vec<(f64, f64)> = (0..20).map(|i| (i as f64, 0.5 * i as f64 + 3.0)).collect();
+        pts[7].1 += 4.0;
+        let f = fit_line_robust(&pts, 0.1).unwrap();
+        assert_eq!(f.kept, 19);
+        assert!(f.rms < 1e-9);
+        assert!(f.line.distance((10.0, 8.0)).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,310 @@
+//! Which current vanishing point is which desired one, with no oracle, and `R_bar` from
+//! the labelled pairs.
+//!
+//! * **In-plane families** (desired point on `l*`): the plane at infinity and the target
+//!   plane meet in the line `l*`, so there `G_inf` and the target homography agree:
+//!   `v ~ G_n v*`. Each is matched to the current point nearest its prediction.
+//! * **Off-plane families**: every seed of two desired and two current points gives an
+//!   `R_bar` by mode (b); a seed survives if `R_bar` is a conjugate rotation, and it is
+//!   scored by how many other desired points `R_bar v*` then finds (and, among equals, by
+//!   the normalized residual).
+//! * **Without the target** (no `G_n`): seeds of four pairs by mode (a), scored the same way.
+//! * **Continuity** is the tracker's business ([`super::Estimator`]): a tracked family
+//!   keeps its label, and labels are only searched again when tracking fails.
+//!
+//! Tolerances: two points match within `match_tolerance + 4 sqrt(sigma_1^2 + sigma_2^2)`.
+
+use super::families::{sphere_angle, Family};
+use super::rotation::{self, g_inf_from_pairs, g_inf_from_plane, Pair, RotationSurrogate};
+use super::{Estimate, Mode, Params, Reference, VanishingError};
+use crate::geometry::{Mat3, Vec3};
+
+/// `R_bar'` in conditioned coordinates (determinant one) if `g` is a conjugate rotation.
+fn conditioned_rotation(g: &Mat3, max_defect: f64) -> Option<Mat3> {
+    let r = rotation::unit_determinant(g)?;
+    (rotation::rotation_defect(&r) <= max_defect).then_some(r)
+}
+
+fn tolerance(params: &Params, s1: f64, s2: f64) -> f64 {
+    params.match_tolerance.to_radians() + 4.0 * s1.hypot(s2)
+}
+
+/// Greedy nearest matching of predictions to unused current points; returns the matches
+/// added and their summed normalized residuals.
+fn match_predictions(
+    predictions: &[(usize, Vec3)],
+    reference: &Reference,
+    current: &[Family],
+    labels: &mut [Option<usize>],
+    used: &mut [bool],
+    params: &Params,
+) -> (usize, f64) {
+    let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+    for &(r, p) in predictions {
+        let sr = reference.families[r].family.vanishing.sigma();
+        for (c, f) in current.iter().enumerate() {
+            if used[c] {
+                continue;
+            }
+            let angle = sphere_angle(&p, &f.vanishing.direction);
+            let tol = tolerance(params, sr, f.vanishing.sigma());
+            if angle <= tol {
+                candidates.push((angle / tol, r, c));
+            }
+        }
+    }
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (mut count, mut residual) = (0, 0.0);
+    for (score, r, c) in candidates {
+        if labels[r].is_none() && !used[c] {
+            labels[r] = Some(c);
+            used[c] = true;
+            count += 1;
+            residual += score;
+        }
+    }
+    (count, residual)
+}
+
+/// Labels (per reference family, the current family or `None`) from scratch.
+/// `g_n` is the target homography desired -> current in conditioned coordinates.
+pub fn correspond(
+    reference: &Reference,
+    current: &[Family],
+    g_n: Option<&Mat3>,
+    params: &Params,
+) -> Vec<Option<usize>> {
+    let n_ref = reference.families.len();
+    let mut labels = vec![None; n_ref];
+    let mut used = vec![false; current.len()];
+    match (g_n, reference.vanishing_line) {
+        (Some(g), Some(l_star)) => {
+            let in_plane: Vec<(usize, Vec3)> = (0..n_ref)
+                .filter(|&r| reference.families[r].in_plane)
+                .map(|r| (r, g * reference.families[r].family.vanishing.direction))
+                .collect();
+            match_predictions(&in_plane, reference, current, &mut labels, &mut used, params);
+            // Current points on the current vanishing line are in-plane families the
+            // reference lacks: not candidates for off-plane ones.
+            let l_now = g.try_inverse().map(|gi| (gi.transpose() * l_star).normalize());
+            let off_ref: Vec<usize> = (0..n_ref).filter(|&r| !reference.families[r].in_plane).collect();
+            let off_cur: Vec<usize> = (0..current.len())
+                .filter(|&c| {
+                    !used[c]
+                        && l_now.is_none_or(|l| {
+                            l.dot(&current[c].vanishing.direction).abs().asin()
+                                > params.in_plane_tolerance.to_radians() + 3.0 * current[c].vanishing.sigma()
+                        })
+                })
+                .collect();
+            let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
+            for (a, &r1) in off_ref.iter().enumerate() {
+                for &r2 in &off_ref[a + 1..] {
+                    for &c1 in &off_cur {
+                        for &c2 in &off_cur {
+                            if c1 == c2 {
+                                continue;
+                            }
+                            let seed = [pair(reference, current, r1, c1), pair(reference, current, r2, c2)];
+                            let Ok(gi) = g_inf_from_plane(g, &l_star, &seed) else {
+                                continue;
+                            };
+                            let Some(r) = conditioned_rotation(&gi, params.max_defect) else {
+                                continue;
+                            };
+                            let (mut l, mut u) = (labels.clone(), used.clone());
+                            l[r1] = Some(c1);
+                            l[r2] = Some(c2);
+                            u[c1] = true;
+                            u[c2] = true;
+                            // The seed itself must be consistent.
+                            let seed_residual: f64 = [(r1, c1), (r2, c2)]
+                                .iter()
+                                .map(|&(rr, cc)| {
+                                    let p = r * reference.families[rr].family.vanishing.direction;
+                                    let f = &current[cc].vanishing;
+                                    sphere_angle(&p, &f.direction)
+                                        / tolerance(params, reference.families[rr].family.vanishing.sigma(), f.sigma())
+                                })
+                                .sum();
+                            if seed_residual > 2.0 {
+                                continue;
+                            }
+                            let others: Vec<(usize, Vec3)> = off_ref
+                                .iter()
+                                .filter(|&&x| x != r1 && x != r2)
+                                .map(|&x| (x, r * reference.families[x].family.vanishing.direction))
+                                .collect();
+                            let (count, residual) =
+                                match_predictions(&others, reference, current, &mut l, &mut u, params);
+                            let score = (count + 2, seed_residual + residual);
+                            if best
+                                .as_ref()
+                                .is_none_or(|b| score.0 > b.0 || (score.0 == b.0 && score.1 < b.1))
+                            {
+                                best = Some((score.0, score.1, l));
+                            }
+                        }
+                    }
+                }
+            }
+            if let Some((_, _, l)) = best {
+                labels = l;
+            }
+        }
+        _ => {
+            // Mode (a) seeds over the strongest few families (the count grows as n^4).
+            let refs: Vec<usize> = (0..n_ref.min(5)).collect();
+            let curs: Vec<usize> = (0..current.len().min(6)).collect();
+            let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
+            for combo in combinations(&refs, 4) {
+                for perm in permutations(&curs, 4) {
+                    let seed: Vec<Pair> = combo
+                        .iter()
+                        .zip(&perm)
+                        .map(|(&r, &c)| pair(reference, current, r, c))
+                        .collect();
+                    let Ok(gi) = g_inf_from_pairs(&seed) else { continue };
+                    let Some(r) = conditioned_rotation(&gi, params.max_defect) else {
+                        continue;
+                    };
+                    let mut l = vec![None; n_ref];
+                    let mut u = vec![false; current.len()];
+                    let all: Vec<(usize, Vec3)> = (0..n_ref)
+                        .map(|x| (x, r * reference.families[x].family.vanishing.direction))
+                        .collect();
+                    let (count, residual) = match_predictions(&all, reference, current, &mut l, &mut u, params);
+                    // The seed must be among the matches.
+                    if combo.iter().zip(&perm).any(|(&rr, &cc)| l[rr] != Some(cc)) {
+                        continue;
+                    }
+                    if best
+                        .as_ref()
+                        .is_none_or(|b| count > b.0 || (count == b.0 && residual < b.1))
+                    {
+                        best = Some((count, residual, l));
+                    }
+                }
+            }
+            if let Some((_, _, l)) = best {
+                labels = l;
+            }
+        }
+    }
+    labels
+}
+
+fn combinations(items: &[usize], k: usize) -> Vec<Vec<usize>> {
+    if k == 0 {
+        return vec![vec![]];
+    }
+    let mut out = Vec::new();
+    for (i, &x) in items.iter().enumerate() {
+        for mut rest in combinations(&items[i + 1..], k - 1) {
+            rest.insert(0, x);
+            out.push(rest);
+        }
+    }
+    out
+}
+
+fn permutations(items: &[usize], k: usize) -> Vec<Vec<usize>> {
+    if k == 0 {
+        return vec![vec![]];
+    }
+    let mut out = Vec::new();
+    for (i, &x) in items.iter().enumerate() {
+        let rest: Vec<usize> = items
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != i)
+            .map(|(_, &y)| y)
+            .collect();
+        for mut p in permutations(&rest, k - 1) {
+            p.insert(0, x);
+            out.push(p);
+        }
+    }
+    out
+}
+
+fn pair(reference: &Reference, current: &[Family], r: usize, c: usize) -> Pair {
+    let (a, b) = (&reference.families[r].family.vanishing, &current[c].vanishing);
+    Pair {
+        desired: a.direction,
+        current: b.direction,
+        sigma: a.sigma().hypot(b.sigma()),
+    }
+}
+
+/// `R_bar` from labelled pairs: mode (a) when four or more pairs allow it, mode (b) when
+/// the target and two or more off-plane pairs do. When both are formed, mode (b) is used:
+/// it takes the in-plane part of the rotation from the target's four points, measured far
+/// more accurately than any vanishing point (BENCHMARKS.md compares the two).
+pub fn estimate(
+    reference: &Reference,
+    current: &[Family],
+    labels: &[Option<usize>],
+    g_n: Option<&Mat3>,
+    params: &Params,
+) -> Result<Estimate, VanishingError> {
+    let s = &reference.conditioning;
+    let all: Vec<Pair> = labels
+        .iter()
+        .enumerate()
+        .filter_map(|(r, c)| c.map(|c| pair(reference, current, r, c)))
+        .collect();
+    let off: Vec<Pair> = labels
+        .iter()
+        .enumerate()
+        .filter(|(r, _)| !reference.families[*r].in_plane)
+        .filter_map(|(r, c)| c.map(|c| pair(reference, current, r, c)))
+        .collect();
+    let paper = g_inf_from_pairs(&all).and_then(|g| RotationSurrogate::from_conditioned(&g, s, params.max_defect));
+    let plane = match (g_n, reference.vanishing_line) {
+        (Some(g), Some(l)) => Some(
+            g_inf_from_plane(g, &l, &off).and_then(|gi| RotationSurrogate::from_conditioned(&gi, s, params.max_defect)),
+        ),
+        _ => None,
+    };
+    let (paper_ok, paper_error) = split(Some(paper));
+    let (plane_ok, plane_error) = split(plane);
+    let (rotation, mode) = match (plane_ok, paper_ok) {
+        (Some(r), _) => (r, Mode::Plane),
+        (None, Some(r)) => (r, Mode::Paper),
+        (None, None) => {
+            let worst = [plane_error, paper_error].into_iter().flatten().find(|e| {
+                matches!(
+                    e,
+                    rotation::RotationError::NotARotation(_) | rotation::RotationError::Degenerate(_)
+                )
+            });
+            return Err(match worst {
+                Some(e @ rotation::RotationError::NotARotation(_)) => VanishingError::NotARotation(e),
+                Some(e @ rotation::RotationError::Degenerate(_)) => VanishingError::CoplanarDirections(e),
+                _ => VanishingError::TooFewVanishingPoints {
+                    matched: all.len(),
+                    off_plane: off.len(),
+                },
+            });
+        }
+    };
+    Ok(Estimate {
+        rotation,
+        mode,
+        paper: paper_ok,
+        plane: plane_ok,
+        paper_error,
+        plane_error,
+    })
+}
+
+fn split(
+    r: Option<Result<RotationSurrogate, rotation::RotationError>>,
+) -> (Option<RotationSurrogate>, Option<rotation::RotationError>) {
+    match r {
+        Some(Ok(x)) => (Some(x), None),
+        Some(Err(e)) => (None, Some(e)),
+        None => (None, None),
+    }
+}

@@ -1,0 +1,304 @@
+//! The rotation surrogate `R_bar = A R A^-1` from vanishing-point pairs, and `theta_bar`,
+//! `u_bar` (paper (14), (20)-(21); servo-math §2 items 2-4).
+//!
+//! Everything here works in conditioned coordinates (`S p`, [`Conditioning`]), where the
+//! unit vectors of finite and infinite points are equally well scaled; the result is
+//! brought back to pixels as `R_bar = S^-1 R_bar' S` (similar, so `theta_bar` and the
+//! eigenvalues are the same).
+//!
+//! * **Mode (a), the paper's.** Each pair `v ~ G_inf v*` gives `[v]x G_inf v* = 0`, two
+//!   independent rows in the nine entries of `G_inf`; four or more pairs, no three
+//!   directions coplanar (no three `v*` collinear), fix `G_inf` as the smallest right
+//!   singular vector.
+//! * **Mode (b), beyond the paper.** With the target's vanishing line `l*` and its pixel
+//!   homography `G_n`, `R_bar = g33 G_n - x l*^T`: each off-plane pair gives
+//!   `g33 [v]x G_n v* - (l*^T v*) [v]x x = 0`, linear in `(g33, x)`; two off-plane pairs
+//!   suffice (four equations for a ray in four unknowns, one to spare). In-plane pairs
+//!   (`l*^T v* = 0`) say nothing about `(g33, x)` and are left out.
+//!
+//! Either way the rows of a pair are divided by `|G v*|` of a first solution and the
+//! system solved again, so every pair counts by its angular error, weighted by its
+//! uncertainty. Scale and sign: `R_bar = G_inf / cbrt(det G_inf)` (real cube root). The
+//! result must be a conjugate rotation: eigenvalue moduli `1, 1, 1`.
+
+use crate::geometry::{Conditioning, Mat3, Vec3};
+use nalgebra::{DMatrix, Matrix4, Vector4};
+
+/// Why `R_bar` could not be formed.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum RotationError {
+    /// Fewer pairs than the mode needs.
+    #[error("{found} vanishing-point pairs, {needed} needed")]
+    TooFewPairs {
+        /// Pairs given.
+        found: usize,
+        /// Pairs needed.
+        needed: usize,
+    },
+    /// The directions do not fix the rotation (three of them coplanar: collinear vanishing
+    /// points; or the off-plane ones degenerate).
+    #[error("degenerate directions (coplanar or collinear vanishing points): conditioning {0:.1e}")]
+    Degenerate(f64),
+    /// The estimate is not similar to a rotation.
+    #[error("not a conjugate rotation: eigenvalue moduli off 1 by {0:.3}")]
+    NotARotation(f64),
+}
+
+/// A vanishing-point pair in conditioned coordinates, with a weight `1 / sigma`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pair {
+    /// Desired image (unit).
+    pub desired: Vec3,
+    /// Current image (unit).
+    pub current: Vec3,
+    /// Angular standard deviation of the pair (both images), radians.
+    pub sigma: f64,
+}
+
+/// `[v]x`.
+fn skew(v: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -v[2], v[1], v[2], 0.0, -v[0], -v[1], v[0], 0.0)
+}
+
+/// Ratio of the second-smallest to the largest singular value of an `n x k` system whose
+/// null vector is sought: small means the solution is not determined.
+fn null_vector(rows: &DMatrix<f64>) -> Option<(nalgebra::DVector<f64>, f64)> {
+    let k = rows.ncols();
+    // Normal matrix; its eigenvectors are the right singular vectors.
+    let normal = rows.transpose() * rows;
+    let eig = normal.symmetric_eigen();
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let largest = eig.eigenvalues[order[k - 1]].max(0.0).sqrt();
+    let second = eig.eigenvalues[order[1]].max(0.0).sqrt();
+    if !(largest > 0.0) {
+        return None;
+    }
+    Some((eig.eigenvectors.column(order[0]).into_owned(), second / largest))
+}
+
+/// Least conditioning ratio accepted (second-smallest over largest singular value).
+const MIN_CONDITIONING: f64 = 1e-4;
+
+/// Mode (a): `G_inf` (conditioned, any scale) from four or more pairs.
+pub fn g_inf_from_pairs(pairs: &[Pair]) -> Result<Mat3, RotationError> {
+    if pairs.len() < 4 {
+        return Err(RotationError::TooFewPairs {
+            found: pairs.len(),
+            needed: 4,
+        });
+    }
+    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<Mat3, RotationError> {
+        let mut rows = DMatrix::zeros(3 * pairs.len(), 9);
+        for (k, p) in pairs.iter().enumerate() {
+            let s = skew(&p.current);
+            let w = 1.0 / (p.sigma.max(1e-9) * scale(p));
+            // ([v]x G v*)_r = sum_{c,j} s_rc G_cj v*_j.
+            for r in 0..3 {
+                for c in 0..3 {
+                    for j in 0..3 {
+                        rows[(3 * k + r, 3 * c + j)] = w * s[(r, c)] * p.desired[j];
+                    }
+                }
+            }
+        }
+        let (g, cond) = null_vector(&rows).ok_or(RotationError::Degenerate(0.0))?;
+        if !(cond > MIN_CONDITIONING) {
+            return Err(RotationError::Degenerate(cond));
+        }
+        Ok(Mat3::from_row_slice(g.as_slice()))
+    };
+    let first = solve(&|_| 1.0)?;
+    solve(&|p| (first * p.desired).norm().max(1e-12))
+}
+
+/// Mode (b): `G_inf = g33 G_n - x l*^T` (conditioned) from the target's homography `g_n`
+/// (desired to current), its vanishing line `l_star` in the desired image and two or more
+/// off-plane pairs.
+pub fn g_inf_from_plane(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<Mat3, RotationError> {
+    if pairs.len() < 2 {
+        return Err(RotationError::TooFewPairs {
+            found: pairs.len(),
+            needed: 2,
+        });
+    }
+    let g_n = g_n / g_n.norm();
+    let l_star = l_star.normalize();
+    let build = |q: &Vector4<f64>| g_n * q[0] - Vec3::new(q[1], q[2], q[3]) * l_star.transpose();
+    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<Mat3, RotationError> {
+        let mut normal = Matrix4::zeros();
+        for p in pairs {
+            let s = skew(&p.current);
+            let w = 1.0 / (p.sigma.max(1e-9) * scale(p));
+            let c0 = s * (g_n * p.desired);
+            let c = -s * l_star.dot(&p.desired);
+            for r in 0..3 {
+                let row = Vector4::new(c0[r], c[(r, 0)], c[(r, 1)], c[(r, 2)]) * w;
+                normal += row * row.transpose();
+            }
+        }
+        let eig = normal.symmetric_eigen();
+        let mut order = [0usize, 1, 2, 3];
+        order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+        let largest = eig.eigenvalues[order[3]].max(0.0).sqrt();
+        let second = eig.eigenvalues[order[1]].max(0.0).sqrt();
+        let cond = if largest > 0.0 { second / largest } else { 0.0 };
+        if !(cond > MIN_CONDITIONING) {
+            return Err(RotationError::Degenerate(cond));
+        }
+        let q: Vector4<f64> = eig.eigenvectors.column(order[0]).into_owned();
+        Ok(build(&q))
+    };
+    let first = solve(&|_| 1.0)?;
+    solve(&|p| (first * p.desired).norm().max(1e-12))
+}
+
+/// `G / cbrt(det G)`: the representative with determinant one (either sign of `G`).
+pub fn unit_determinant(g: &Mat3) -> Option<Mat3> {
+    let det = g.determinant();
+    let k = det.cbrt();
+    (k.is_finite() && k.abs() > 1e-300).then(|| g / k)
+}
+
+/// How far `r` is from a conjugate rotation: `max_k | |lambda_k| - 1 |` over its eigenvalues.
+pub fn rotation_defect(r: &Mat3) -> f64 {
+    let lambda = r.complex_eigenvalues();
+    lambda.iter().map(|l| (l.norm() - 1.0).abs()).fold(0.0, f64::max)
+}
+
+/// The rotation surrogate and the signals the controller takes from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotationSurrogate {
+    /// `R_bar = A R A^-1` in pixels, `det = 1`.
+    pub r_bar: Mat3,
+    /// `theta_bar = acos((tr R_bar - 1) / 2)` (21), radians in `[0, pi]`.
+    pub theta_bar: f64,
+    /// `u_bar`: unit eigenvector of `R_bar` for eigenvalue one (pixel coordinates), signed so
+    /// that `det[u_bar, w, R_bar w] > 0`. Scale: unit norm in pixels.
+    pub u_bar: Vec3,
+    /// Eigenvalue-modulus defect of `R_bar`.
+    pub defect: f64,
+}
+
+impl RotationSurrogate {
+    /// From a conditioned `G_inf` (any scale): normalize, check, bring back to pixels.
+    pub fn from_conditioned(
+        g_inf: &Mat3,
+        conditioning: &Conditioning,
+        max_defect: f64,
+    ) -> Result<RotationSurrogate, RotationError> {
+        let r_c = unit_determinant(g_inf).ok_or(RotationError::NotARotation(f64::INFINITY))?;
+        let defect = rotation_defect(&r_c);
+        if !(defect <= max_defect) {
+            return Err(RotationError::NotARotation(defect));
+        }
+        let r_bar = conditioning.inverse_matrix() * r_c * conditioning.matrix();
+        Ok(Self::from_r_bar(r_bar, defect))
+    }
+
+    /// `theta_bar` and `u_bar` of a given `R_bar` (pixels).
+    pub fn from_r_bar(r_bar: Mat3, defect: f64) -> RotationSurrogate {
+        let theta_bar = ((r_bar.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos();
+        let u_bar = signed_axis(&r_bar);
+        RotationSurrogate {
+            r_bar,
+            theta_bar,
+            u_bar,
+            defect,
+        }
+    }
+
+    /// `theta_bar u_bar`, well defined through `theta = 0`.
+    pub fn theta_u(&self) -> Vec3 {
+        self.u_bar * self.theta_bar
+    }
+}
+
+/// The unit null vector of `R - I` (from its SVD), signed by `det[u, w, R w] > 0` with
+/// `w` the basis vector least parallel to `u` (servo-math §2.4).
+pub fn signed_axis(r: &Mat3) -> Vec3 {
+    let m = r - Mat3::identity();
+    let svd = m.svd(false, true);
+    let v_t = svd.v_t.expect("requested V^T");
+    let k = svd.singular_values.imin();
+    let u: Vec3 = v_t.row(k).transpose().normalize();
+    let j = u.iamin();
+    let mut w = Vec3::zeros();
+    w[j] = 1.0;
+    let det = Mat3::from_columns(&[u, w, r * w]).determinant();
+    if det < 0.0 {
+        -u
+    } else {
+        u
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::so3;
+
+    fn a() -> Mat3 {
+        Mat3::new(820.0, 4.0, 330.0, 0.0, 790.0, 250.0, 0.0, 0.0, 1.0)
+    }
+
+    fn pairs_for(r: &Mat3, dirs: &[Vec3], s: &Conditioning) -> Vec<Pair> {
+        let (a, sm) = (a(), s.matrix());
+        dirs.iter()
+            .map(|d| Pair {
+                desired: (sm * a * d).normalize(),
+                current: (sm * a * r * d).normalize(),
+                sigma: 1e-4,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn both_modes_recover_a_conjugate_rotation_and_its_signed_axis() {
+        let s = Conditioning::for_image(640, 480);
+        let r = so3::exp(&Vec3::new(0.3, -0.9, 1.4));
+        let a = a();
+        let r_bar = a * r * a.try_inverse().unwrap();
+        let dirs = [Vec3::x(), Vec3::y(), Vec3::z(), Vec3::new(0.6, -0.3, 0.74).normalize()];
+        let g = g_inf_from_pairs(&pairs_for(&r, &dirs, &s)).unwrap();
+        let est = RotationSurrogate::from_conditioned(&g, &s, 1e-6).unwrap();
+        assert!((est.r_bar - r_bar).norm() < 1e-8 * r_bar.norm());
+        // Mode (b): plane z = 2 in the desired frame, normal (0, 0, 1).
+        let n = Vec3::z();
+        let x_h = Vec3::new(0.1, -0.2, 0.3);
+        let g_px = a * (r + x_h * n.transpose()) * a.try_inverse().unwrap();
+        let g_c = s.matrix() * g_px * s.inverse_matrix();
+        let l_star = s.inverse_matrix().transpose() * a.try_inverse().unwrap().transpose() * n;
+        let off = pairs_for(&r, &dirs[2..], &s);
+        let g = g_inf_from_plane(&(g_c * 3.7), &l_star, &off).unwrap();
+        let est_b = RotationSurrogate::from_conditioned(&g, &s, 1e-6).unwrap();
+        assert!((est_b.r_bar - r_bar).norm() < 1e-8 * r_bar.norm());
+        // theta and the sign of the axis: u_bar ~ +A u.
+        let aa = so3::angle_axis(&r);
+        assert!((est.theta_bar - aa.theta).abs() < 1e-9);
+        let au = (a * aa.axis).normalize();
+        assert!((est.u_bar - au).norm() < 1e-7, "{} vs {}", est.u_bar, au);
+    }
+
+    #[test]
+    fn three_collinear_vanishing_points_are_degenerate() {
+        let s = Conditioning::for_image(640, 480);
+        let r = so3::exp(&Vec3::new(0.1, 0.2, 0.3));
+        // x, y and their bisector are coplanar directions; z is not.
+        let dirs = [Vec3::x(), Vec3::y(), Vec3::new(1.0, 1.0, 0.0).normalize(), Vec3::z()];
+        assert!(matches!(
+            g_inf_from_pairs(&pairs_for(&r, &dirs, &s)),
+            Err(RotationError::Degenerate(_))
+        ));
+    }
+
+    #[test]
+    fn a_shear_is_not_a_rotation() {
+        let s = Conditioning::for_image(640, 480);
+        let g = Mat3::new(1.3, 0.2, 0.0, 0.0, 0.9, 0.1, 0.0, 0.0, 1.0);
+        assert!(matches!(
+            RotationSurrogate::from_conditioned(&g, &s, 0.01),
+            Err(RotationError::NotARotation(_))
+        ));
+    }
+}

@@ -1,0 +1,189 @@
+//! Line segments: found by an OpenCV detector (bridge), then measured again to a few
+//! hundredths of a pixel from the gray levels across them.
+//!
+//! **Which detector.** OpenCV's detectors place a segment to about 0.1-0.3 px and split
+//! it where the gradient is weak; none is accurate enough for vanishing points to 0.05 deg
+//! on its own, so every segment is re-measured here and the detector only has to *find*
+//! them. Then speed decides. On the 640x480 frames of the benchmarks (`cargo bench --bench
+//! vanishing`, figures in BENCHMARKS.md) FLD (Canny edges split into straight runs) finds
+//! the same long edges as LSD in a fraction of its time, and EDLines sits between them;
+//! FLD is therefore the default and the others stay selectable ([`crate::bridge::lines::LineDetector`]).
+//!
+//! **Re-measurement.** Across the segment, profiles of half-width `w` are sampled every
+//! `spacing` px along it; on each, [`crate::edge::locate_step`] puts the edge at the area
+//! under the normalized step (no bias for a symmetric blur). A robust total-least-squares
+//! line through the edge points is the segment's line. Its uncertainty follows from the
+//! residuals: for `k` points with RMS `sigma` spread along the line with second moment
+//! `S_tt`, the offset at the centroid has variance `sigma^2 / k` and the angle
+//! `sigma^2 / S_tt`, uncorrelated. Profiles whose step has the other polarity, or none,
+//! are dropped (a segment ends, or crosses another edge).
+
+use super::{Params, VanishingError};
+use crate::bridge::lines;
+use crate::edge::{bilinear, fit_line_robust, locate_step, Line2};
+use crate::geometry::PixelPoint;
+use image::GrayImage;
+
+/// A measured straight segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Segment {
+    /// One end, on the measured line.
+    pub a: PixelPoint,
+    /// The other end, on the measured line.
+    pub b: PixelPoint,
+    /// The measured line.
+    pub line: Line2,
+    /// Centroid of the edge points.
+    pub centroid: PixelPoint,
+    /// Variance of the line's offset at the centroid, px^2.
+    pub var_offset: f64,
+    /// Variance of the line's angle, rad^2.
+    pub var_angle: f64,
+    /// Mean gray-level step across the edge, signed by the normal's direction.
+    pub contrast: f64,
+    /// RMS distance of the edge points from the line, px.
+    pub rms: f64,
+}
+
+impl Segment {
+    /// Length, px.
+    pub fn length(&self) -> f64 {
+        self.a.distance(&self.b)
+    }
+
+    /// Unit direction from `a` to `b`.
+    pub fn direction(&self) -> (f64, f64) {
+        let l = self.length().max(1e-12);
+        ((self.b.u - self.a.u) / l, (self.b.v - self.a.v) / l)
+    }
+}
+
+/// Segments of a whole frame: detection, then re-measurement.
+pub fn detect(image: &GrayImage, params: &Params) -> Result<Vec<Segment>, VanishingError> {
+    let raw = lines::detect_segments(image, params.detector, params.min_segment_length)?;
+    Ok(raw
+        .iter()
+        .filter_map(|s| measure(image, s.a, s.b, 0.0, params))
+        .collect())
+}
+
+/// Re-measure the segment near `a`-`b`: each profile's edge is searched within
+/// `search` px of the line (`0` when the line is already within the profile), then located
+/// by the area under the step. `None` if too few profiles find a straight edge.
+pub fn measure(image: &GrayImage, a: PixelPoint, b: PixelPoint, search: f64, params: &Params) -> Option<Segment> {
+    // Thin bands (a far stripe pattern) put the next edge inside the profile: try again
+    // with half the width.
+    measure_with(image, a, b, search, params.profile_half_width, params).or_else(|| {
+        let narrow = 0.5 * params.profile_half_width;
+        (narrow >= 1.0)
+            .then(|| measure_with(image, a, b, search, narrow, params))
+            .flatten()
+    })
+}
+
+fn measure_with(
+    image: &GrayImage,
+    a: PixelPoint,
+    b: PixelPoint,
+    search: f64,
+    w: f64,
+    params: &Params,
+) -> Option<Segment> {
+    let (du, dv) = (b.u - a.u, b.v - a.v);
+    let len = du.hypot(dv);
+    if !(len >= params.min_segment_length) {
+        return None;
+    }
+    let (tu, tv) = (du / len, dv / len);
+    let (nu, nv) = (-tv, tu);
+    let step = 0.5;
+    let m = (w / step).round() as i64;
+    let reach = m + (search / step).ceil() as i64;
+    // Keep clear of the ends, where the edge meets another one.
+    let margin = params.end_margin.min(0.25 * len);
+    let usable = len - 2.0 * margin;
+    let count = ((usable / params.profile_spacing) as usize + 1).clamp(4, params.max_profiles);
+    let mut wide = vec![0.0; (2 * reach + 1) as usize];
+    let mut points = Vec::with_capacity(count);
+    let mut contrasts = Vec::with_capacity(count);
+    for k in 0..count {
+        let s = margin + usable * (k as f64 + 0.5) / count as f64;
+        let (pu, pv) = (a.u + s * tu, a.v + s * tv);
+        let mut inside = true;
+        for (i, slot) in wide.iter_mut().enumerate() {
+            let t = (i as i64 - reach) as f64 * step;
+            match bilinear(image, PixelPoint::new(pu + t * nu, pv + t * nv)) {
+                Some(g) => *slot = g,
+                None => {
+                    inside = false;
+                    break;
+                }
+            }
+        }
+        if !inside {
+            continue;
+        }
+        // Centre the window on the strongest gradient within the search range.
+        let centre = if reach > m {
+            let mut best = (reach, -1.0);
+            for i in m..=(reach + (reach - m)) {
+                let i = i as usize;
+                let g = (wide[i + 1] - wide[i - 1]).abs();
+                if g > best.1 {
+                    best = (i as i64, g);
+                }
+            }
+            best.0
+        } else {
+            reach
+        };
+        let window = &wide[(centre - m) as usize..=(centre + m) as usize];
+        let Some(edge) = locate_step(window, step, params.min_edge_contrast) else {
+            continue;
+        };
+        let t = (centre - reach) as f64 * step + edge.offset;
+        points.push((pu + t * nu, pv + t * nv));
+        contrasts.push(edge.contrast);
+    }
+    // One polarity: keep the profiles that agree with the majority.
+    let positive = contrasts.iter().filter(|c| **c > 0.0).count();
+    let sign = if 2 * positive >= contrasts.len() { 1.0 } else { -1.0 };
+    let (points, contrasts): (Vec<_>, Vec<_>) = points
+        .into_iter()
+        .zip(contrasts)
+        .filter(|(_, c)| c * sign > 0.0)
+        .unzip();
+    if points.len() < params.min_profiles.max(3) || 2 * points.len() < count {
+        return None;
+    }
+    let fit = fit_line_robust(&points, 0.1)?;
+    if !(fit.rms <= params.max_edge_rms) || fit.kept < params.min_profiles.max(3) {
+        return None;
+    }
+    let line = fit.line;
+    let kept: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|p| line.distance(*p).abs() <= (3.0 * fit.rms).max(0.1) + 1e-12)
+        .collect();
+    let k = kept.len().max(1) as f64;
+    let (cx, cy) = kept.iter().fold((0.0, 0.0), |s, p| (s.0 + p.0 / k, s.1 + p.1 / k));
+    let (lu, lv) = line.direction();
+    let s_tt: f64 = kept.iter().map(|p| ((p.0 - cx) * lu + (p.1 - cy) * lv).powi(2)).sum();
+    // A floor on sigma: 8-bit quantization alone leaves about 0.01 px.
+    let sigma2 = fit.rms.max(0.01).powi(2);
+    let centroid = PixelPoint::new(cx, cy);
+    let mean_contrast = contrasts.iter().sum::<f64>() / contrasts.len() as f64;
+    // The normal of `line` may point either way; sign the contrast along it.
+    let contrast = mean_contrast * (line.n.0 * nu + line.n.1 * nv).signum();
+    Some(Segment {
+        a: line.project(a),
+        b: line.project(b),
+        line,
+        centroid,
+        var_offset: sigma2 / k,
+        var_angle: sigma2 / s_tt.max(1e-9),
+        contrast,
+        rms: fit.rms,
+    })
+}

@@ -1,0 +1,179 @@
+//! The stage's per-frame driver: detect or track the families, label them, form `R_bar`.
+//!
+//! **Tracking.** Once a frame is labelled, the next one starts from its labelled segments:
+//! each is moved by the frame-to-frame target homography when the target is seen (exact for
+//! lines on the target plane, close for the rest at servoing speeds), then measured again
+//! by searching its profiles within `track_search` px ([`super::segments::measure`]). A
+//! family that keeps at least `track_keep` of its segments keeps its label and gets its
+//! vanishing point refitted; otherwise, or if the result is not a conjugate rotation, the
+//! frame is processed from scratch.
+
+use super::correspond::{correspond, estimate};
+use super::families::{self, Family};
+use super::segments::{self, Segment};
+use super::{check_image, FamilyStatus, FrameResult, Params, Reference};
+use crate::geometry::homography::{self, apply};
+use crate::geometry::{Mat3, PixelPoint};
+use image::GrayImage;
+
+/// Labelled families of the last frame.
+#[derive(Debug, Clone)]
+struct Tracked {
+    /// `(reference label, family)`.
+    families: Vec<(usize, Family)>,
+    /// Target homography desired -> that frame, pixels.
+    g_n: Option<Mat3>,
+}
+
+/// The stateful vanishing-point stage.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    reference: Reference,
+    params: Params,
+    last: Option<Tracked>,
+}
+
+impl Estimator {
+    /// A stage for this reference.
+    pub fn new(reference: Reference, params: Params) -> Self {
+        Estimator {
+            reference,
+            params,
+            last: None,
+        }
+    }
+
+    /// The reference.
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+
+    /// Forget the last frame (the next one is processed from scratch).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
+    /// measured (mode (b) and the in-plane labels need it).
+    pub fn process(&mut self, image: &GrayImage, target: Option<&[PixelPoint; 4]>) -> FrameResult {
+        if let Err(e) = check_image(image, Some(self.reference.size)) {
+            self.last = None;
+            return FrameResult {
+                families: Vec::new(),
+                status: vec![FamilyStatus::Lost; self.reference.families.len()],
+                tracked: false,
+                estimate: Err(e),
+            };
+        }
+        let g_px = self.target_homography(target);
+        if let Some(result) = self.track(image, g_px.as_ref()) {
+            return result;
+        }
+        self.detect(image, g_px.as_ref())
+    }
+
+    /// Desired -> current homography of the target, pixels (`g33 = 1`).
+    fn target_homography(&self, target: Option<&[PixelPoint; 4]>) -> Option<Mat3> {
+        let (desired, now) = (self.reference.target?, target?);
+        let plane: Vec<(f64, f64)> = desired.iter().map(|p| (p.u, p.v)).collect();
+        let g = homography::fit(&plane, now)?;
+        (g[(2, 2)].abs() > 1e-12).then(|| g / g[(2, 2)])
+    }
+
+    fn conditioned(&self, g_px: Option<&Mat3>) -> Option<Mat3> {
+        let s = &self.reference.conditioning;
+        g_px.map(|g| s.matrix() * g * s.inverse_matrix())
+    }
+
+    fn finish(
+        &mut self,
+        found: Vec<Family>,
+        labels: Vec<Option<usize>>,
+        g_px: Option<&Mat3>,
+        tracked: bool,
+    ) -> FrameResult {
+        let g_c = self.conditioned(g_px);
+        let result = estimate(&self.reference, &found, &labels, g_c.as_ref(), &self.params);
+        let status = labels
+            .iter()
+            .map(|l| match l {
+                Some(c) => FamilyStatus::Matched { current: *c },
+                None => FamilyStatus::Lost,
+            })
+            .collect();
+        self.last = result.is_ok().then(|| Tracked {
+            families: labels
+                .iter()
+                .enumerate()
+                .filter_map(|(r, c)| c.map(|c| (r, found[c].clone())))
+                .collect(),
+            g_n: g_px.copied(),
+        });
+        FrameResult {
+            families: found,
+            status,
+            tracked,
+            estimate: result,
+        }
+    }
+
+    fn detect(&mut self, image: &GrayImage, g_px: Option<&Mat3>) -> FrameResult {
+        let s = self.reference.conditioning;
+        let found = match segments::detect(image, &self.params) {
+            Ok(segs) => families::group(&segs, &s, &self.params),
+            Err(e) => {
+                self.last = None;
+                return FrameResult {
+                    families: Vec::new(),
+                    status: vec![FamilyStatus::Lost; self.reference.families.len()],
+                    tracked: false,
+                    estimate: Err(e),
+                };
+            }
+        };
+        let g_c = self.conditioned(g_px);
+        let labels = correspond(&self.reference, &found, g_c.as_ref(), &self.params);
+        self.finish(found, labels, g_px, false)
+    }
+
+    fn track(&mut self, image: &GrayImage, g_px: Option<&Mat3>) -> Option<FrameResult> {
+        let last = self.last.take()?;
+        // Frame-to-frame motion of the target plane.
+        let motion = match (g_px, last.g_n) {
+            (Some(now), Some(before)) => before.try_inverse().map(|b| now * b),
+            _ => None,
+        };
+        let moved = |p: PixelPoint| motion.and_then(|m| apply(&m, (p.u, p.v))).unwrap_or(p);
+        let s = self.reference.conditioning;
+        let mut found = Vec::with_capacity(last.families.len());
+        let mut labels = vec![None; self.reference.families.len()];
+        for (label, family) in &last.families {
+            let segs: Vec<Segment> = family
+                .segments
+                .iter()
+                .filter_map(|seg| {
+                    segments::measure(
+                        image,
+                        moved(seg.a),
+                        moved(seg.b),
+                        self.params.track_search,
+                        &self.params,
+                    )
+                })
+                .collect();
+            let needed = ((family.segments.len() as f64 * self.params.track_keep).ceil() as usize)
+                .max(self.params.min_family_segments);
+            if segs.len() < needed {
+                return None;
+            }
+            let fitted = families::fit_family(segs, Some(family.vanishing.direction), &s)?;
+            if !(fitted.vanishing.sigma() <= self.params.max_vanishing_sigma.to_radians()) {
+                return None;
+            }
+            labels[*label] = Some(found.len());
+            found.push(fitted);
+        }
+        let result = self.finish(found, labels, g_px, true);
+        result.estimate.is_ok().then_some(result)
+    }
+}
