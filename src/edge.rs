@@ -67,6 +67,100 @@ pub fn locate_step(profile: &[f64], step: f64, min_contrast: f64) -> Option<Step
     (offset.abs() < half).then_some(StepEdge { offset, contrast })
 }
 
+/// The step edge of a long profile (samples `step` apart, centred on the middle sample)
+/// nearest the strongest gradient within `search` of the centre, by the area under the
+/// step in a window **centred on the edge** and narrower than the gap to the neighbouring
+/// edges (at most `max_half_width`).
+///
+/// A window that cuts the blurred step asymmetrically, or takes in part of the next edge
+/// (thin bands, which narrow along a receding stripe), biases the area estimate; centring
+/// it by iteration and keeping it within half the distance to the next gradient peak on
+/// either side removes both. Windows are resampled from the profile by linear
+/// interpolation. `None` without a clear edge of at least `min_contrast`.
+pub fn locate_edge(
+    profile: &[f64],
+    step: f64,
+    search: f64,
+    max_half_width: f64,
+    min_contrast: f64,
+) -> Option<StepEdge> {
+    let n = profile.len();
+    if n < 7 {
+        return None;
+    }
+    let mid = (n - 1) / 2;
+    let grad = |i: usize| profile[i + 1] - profile[i - 1];
+    let reach = ((search / step).round() as usize).min(mid - 1);
+    let (mut peak, mut best) = (mid, 0.0f64);
+    for i in mid - reach..=mid + reach {
+        if grad(i).abs() > best {
+            best = grad(i).abs();
+            peak = i;
+        }
+    }
+    if !(best > 0.0) {
+        return None;
+    }
+    let sign = grad(peak).signum();
+    // Distance to the next edge on either side: the first local maximum of |gradient|
+    // beyond the main peak's flank that is at least a fifth of it.
+    let neighbour = |dir: i64| -> f64 {
+        let mut i = peak as i64;
+        let mut falling = true;
+        loop {
+            i += dir;
+            if i < 1 || i as usize >= n - 1 {
+                return (i - peak as i64).abs() as f64 * step;
+            }
+            let g = grad(i as usize).abs();
+            let previous = grad((i - dir) as usize).abs();
+            if falling {
+                if g > previous {
+                    falling = false;
+                }
+            } else if g < previous && previous >= 0.2 * best {
+                return ((i - dir) - peak as i64).abs() as f64 * step;
+            }
+        }
+    };
+    let gap = neighbour(-1).min(neighbour(1));
+    let half = (0.5 * gap).min(max_half_width);
+    if !(half >= 1.0) {
+        return None;
+    }
+    let sample = |t: f64| -> Option<f64> {
+        let x = t / step + mid as f64;
+        if x < 0.0 || x > (n - 1) as f64 {
+            return None;
+        }
+        let i = (x.floor() as usize).min(n - 2);
+        let f = x - i as f64;
+        Some(profile[i] * (1.0 - f) + profile[i + 1] * f)
+    };
+    let count = 2 * (half / step).floor() as usize + 1;
+    let mut window = vec![0.0; count];
+    let mut centre = (peak as f64 - mid as f64) * step;
+    let mut contrast = 0.0;
+    for _ in 0..4 {
+        for (k, slot) in window.iter_mut().enumerate() {
+            *slot = sample(centre + (k as f64 - (count - 1) as f64 / 2.0) * step)?;
+        }
+        let e = locate_step(&window, step, min_contrast)?;
+        if e.contrast.signum() != sign {
+            return None;
+        }
+        centre += e.offset;
+        contrast = e.contrast;
+        if e.offset.abs() < 0.005 {
+            break;
+        }
+    }
+    (centre.abs() <= search + half).then_some(StepEdge {
+        offset: centre,
+        contrast,
+    })
+}
+
 /// A line `n . x = c` with unit normal `n`, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Line2 {

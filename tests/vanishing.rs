@@ -186,6 +186,9 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
         let world = alcove(seed * 1000 + i as u64);
         let camera = random_camera(&mut rng);
         let camera_from_world = random_pose(&mut rng, &world, &camera, 1.0);
+        if std::env::var("AVS_ONLY").is_ok_and(|v| v.parse::<usize>().ok() != Some(i)) {
+            continue;
+        }
         let desired_image = render(&world, &camera, &world.desired_from_world, &render_params, 2 * i as u64);
         let image = render(&world, &camera, &camera_from_world, &render_params, 2 * i as u64 + 1);
         let truth = Truth::new(
@@ -264,6 +267,13 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
                 })
                 .collect();
             println!(
+                "   visible {:?}",
+                visible_family_lengths(&world, &camera, &camera_from_world, 5.0)
+                    .iter()
+                    .map(|x| *x as i64)
+                    .collect::<Vec<_>>()
+            );
+            println!(
                 "   reference -> truth {ref_truth:?}, supports {:?}",
                 reference
                     .families
@@ -279,6 +289,32 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
                 &format!("{dir}/view{i}_desired.png"),
             );
             draw(&image, &result.families, &format!("{dir}/view{i}_current.png"));
+        }
+        if std::env::var("AVS_DEBUG_FAMILY").is_ok() {
+            for (k, f) in reference.families.iter().enumerate() {
+                let (t, e) = nearest(&s.unapply(&f.family.vanishing.direction), &desired_true);
+                let vp = desired_true[t];
+                let res: Vec<String> = f
+                    .family
+                    .segments
+                    .iter()
+                    .map(|seg| {
+                        let d = (vp[0] - vp[2] * seg.centroid.u, vp[1] - vp[2] * seg.centroid.v);
+                        let tt = seg.line.direction();
+                        let cross = tt.0 * d.1 - tt.1 * d.0;
+                        let dot = tt.0 * d.0 + tt.1 * d.1;
+                        format!(
+                            "{:.3}@({:.0},{:.0})L{:.0}s{:.4}",
+                            (cross * dot.signum()).atan2(dot.abs()).to_degrees(),
+                            seg.centroid.u,
+                            seg.centroid.v,
+                            seg.length(),
+                            seg.var_angle.sqrt().to_degrees()
+                        )
+                    })
+                    .collect();
+                println!("ref family {k} -> truth {t} err {e:.3}: {}", res.join(" "));
+            }
         }
         let estimate = result.estimate.as_ref().ok();
         if estimate.is_some_and(|e| e.mode == Mode::Plane) {

@@ -113,8 +113,9 @@ impl Truth {
 
 /// How much of each line family the camera sees: per family of `world.families`, the
 /// image length (px) of world edges along it that are inside the image (`margin` px from
-/// the border) and show a contrast: the albedos seen 1.5 px to either side of the edge
-/// differ by at least 0.05. Occlusion is accounted for, since both sides are cast as rays.
+/// the border) and can be resolved: the albedos seen 1.5 px to either side of the edge
+/// differ by at least 0.05 and each side keeps its gray out to 3 px (bands too thin to
+/// resolve do not count). Occlusion is accounted for, since every side is cast as a ray.
 pub fn visible_family_lengths(world: &World, camera: &TrueCamera, camera_from_world: &Pose, margin: f64) -> Vec<f64> {
     let scene = super::render::raster::Scene::new(world, camera, camera_from_world);
     let k = camera.true_intrinsics();
@@ -145,11 +146,13 @@ pub fn visible_family_lengths(world: &World, camera: &TrueCamera, camera_from_wo
                     let (du, dv) = (p.u - q.u, p.v - q.v);
                     let len = du.hypot(dv);
                     if len > 0.0 {
-                        let (nu, nv) = (-dv / len * 1.5, du / len * 1.5);
+                        let (nu, nv) = (-dv / len, du / len);
                         let (mu, mv) = (0.5 * (p.u + q.u), 0.5 * (p.v + q.v));
-                        let left = scene.sample(mu + nu, mv + nv).albedo;
-                        let right = scene.sample(mu - nu, mv - nv).albedo;
-                        if (left - right).abs() >= 0.05 {
+                        let at = |t: f64| scene.sample(mu + t * nu, mv + t * nv).albedo;
+                        let (l1, r1, l3, r3) = (at(1.5), at(-1.5), at(3.0), at(-3.0));
+                        // A contrast, and the same gray out to 3 px on either side: an
+                        // edge of bands too thin to resolve is not counted as seen.
+                        if (l1 - r1).abs() >= 0.05 && (l1 - l3).abs() < 0.02 && (r1 - r3).abs() < 0.02 {
                             lengths[family] += len;
                         }
                     }

@@ -242,6 +242,60 @@ fn fit_point(
     ))
 }
 
+/// A family fit with a larger RMS normalized residual than this is re-fitted robustly.
+const CONTAMINATED_RMS: f64 = 2.5;
+
+/// MSAC within a family: every pair of members proposes a point; the members that fit it
+/// (squared normalized residual at most `membership_chi2`) are fitted; the fit with the
+/// least truncated cost `sum len min(r^2, membership_chi2)` over all members wins.
+fn robust_refit(
+    prepared: &[Prepared],
+    members: &[usize],
+    conditioning: &Conditioning,
+    params: &Params,
+) -> Option<(Vec<usize>, VanishingPoint, f64)> {
+    let t = params.membership_chi2;
+    let r2_at = |k: usize, vp: &Vec3| -> f64 {
+        prepared[k]
+            .residual(vp)
+            .map_or(f64::INFINITY, |(phi, var)| phi * phi / var)
+    };
+    // Longest members first; at most 24 of them propose (276 pairs).
+    let mut order = members.to_vec();
+    order.sort_by(|&a, &b| prepared[b].len.total_cmp(&prepared[a].len));
+    order.truncate(24);
+    let mut best: Option<(f64, Vec<usize>, VanishingPoint, f64)> = None;
+    for (x, &i) in order.iter().enumerate() {
+        for &j in &order[x + 1..] {
+            let v = prepared[i].line.cross(&prepared[j].line);
+            if !(v.norm() > 1e-9) {
+                continue;
+            }
+            let vp = conditioning.unapply(&v);
+            // Two precise segments fix the point well but not exactly: a wider first gate.
+            let near: Vec<usize> = members.iter().copied().filter(|&k| r2_at(k, &vp) <= 16.0 * t).collect();
+            if near.len() < params.min_family_segments {
+                continue;
+            }
+            let Some((p, _)) = fit_point(prepared, &near, v, conditioning) else {
+                continue;
+            };
+            let pv = conditioning.unapply(&p.direction);
+            let cost: f64 = members.iter().map(|&k| prepared[k].len * r2_at(k, &pv).min(t)).sum();
+            if best.as_ref().is_none_or(|b| cost < b.0) {
+                let subset: Vec<usize> = members.iter().copied().filter(|&k| r2_at(k, &pv) <= t).collect();
+                best = Some((cost, subset, p, 0.0));
+            }
+        }
+    }
+    let (_, subset, p, _) = best?;
+    if subset.len() < params.min_family_segments {
+        return None;
+    }
+    let (p, rms) = fit_point(prepared, &subset, p.direction, conditioning)?;
+    Some((subset, p, rms))
+}
+
 /// Linear estimate: the smallest eigenvector of `sum len l l^T`.
 fn linear_point(prepared: &[Prepared], members: &[usize]) -> Vec3 {
     let mut m = Mat3::zeros();
@@ -340,6 +394,15 @@ pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params)
                 None => break,
             }
         }
+        // The end-point test is loose; a family whose fit is far worse than its segments'
+        // own accuracy has taken in lines that merely aim near its point. Keep the
+        // consistent majority; the rest go back to the pool.
+        if fitted.as_ref().is_some_and(|f| f.1 > CONTAMINATED_RMS) {
+            if let Some((subset, p, rms)) = robust_refit(&prepared, &members, conditioning, params) {
+                members = subset;
+                fitted = Some((p, rms));
+            }
+        }
         remaining.retain(|k| !members.contains(k));
         let support: f64 = members.iter().map(|&k| prepared[k].len).sum();
         match fitted {
@@ -373,7 +436,7 @@ pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params)
                 };
                 let var = var + projected_variance(p, &vp.direction, &vp.covariance, conditioning);
                 let r2 = phi * phi / var;
-                if r2 <= params.membership_chi2 * rms.max(1.0).powi(2) {
+                if r2 <= params.membership_chi2 * rms.clamp(1.0, 2.0).powi(2) {
                     match best {
                         Some(b) if r2 >= b.0 => second = second.min(r2),
                         _ => {

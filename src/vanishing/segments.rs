@@ -20,7 +20,7 @@
 
 use super::{Params, VanishingError};
 use crate::bridge::lines;
-use crate::edge::{bilinear, fit_line_robust, locate_step, Line2};
+use crate::edge::{bilinear, fit_line_robust, locate_edge, Line2};
 use crate::geometry::PixelPoint;
 use image::GrayImage;
 
@@ -97,8 +97,8 @@ fn measure_with(
     let (tu, tv) = (du / len, dv / len);
     let (nu, nv) = (-tv, tu);
     let step = 0.5;
-    let m = (w / step).round() as i64;
-    let reach = m + (search / step).ceil() as i64;
+    // The profile holds the search range, a window and room to see the next edges.
+    let reach = ((search.max(1.0) + 2.0 * w) / step).ceil() as i64;
     // Keep clear of the ends, where the edge meets another one.
     let margin = params.end_margin.min(0.25 * len);
     let usable = len - 2.0 * margin;
@@ -123,25 +123,10 @@ fn measure_with(
         if !inside {
             continue;
         }
-        // Centre the window on the strongest gradient within the search range.
-        let centre = if reach > m {
-            let mut best = (reach, -1.0);
-            for i in m..=(reach + (reach - m)) {
-                let i = i as usize;
-                let g = (wide[i + 1] - wide[i - 1]).abs();
-                if g > best.1 {
-                    best = (i as i64, g);
-                }
-            }
-            best.0
-        } else {
-            reach
-        };
-        let window = &wide[(centre - m) as usize..=(centre + m) as usize];
-        let Some(edge) = locate_step(window, step, params.min_edge_contrast) else {
+        let Some(edge) = locate_edge(&wide, step, search.max(1.0), w, params.min_edge_contrast) else {
             continue;
         };
-        let t = (centre - reach) as f64 * step + edge.offset;
+        let t = edge.offset;
         points.push((pu + t * nu, pv + t * nv));
         contrasts.push(edge.contrast);
     }
