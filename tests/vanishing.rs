@@ -249,7 +249,7 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
                 result.families.len(),
                 family_of_current,
                 result.pairs(),
-                result.estimate.as_ref().map(|e| (e.mode, e.rotation.theta_bar.to_degrees())).map_err(|e| e.to_string()),
+                result.estimate.as_ref().map(|e| (e.mode, e.rotation.theta_bar.to_degrees(), e.rotation.defect)).map_err(|e| e.to_string()),
                 current_target.is_ok()
             );
             let ref_truth: Vec<_> = reference

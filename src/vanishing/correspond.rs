@@ -12,10 +12,11 @@
 //! * **Continuity** is the tracker's business ([`super::Estimator`]): a tracked family
 //!   keeps its label, and labels are only searched again when tracking fails.
 //!
-//! Tolerances: two points match within `match_tolerance + 4 sqrt(sigma_1^2 + sigma_2^2)`.
+//! Tolerances: two points match within `match_tolerance + 5 sqrt(sigma_1^2 + sigma_2^2)`.
+//! A seed must fit its own two pairs within that, and the final `R_bar` every labelled pair.
 
 use super::families::{sphere_angle, Family};
-use super::rotation::{self, g_inf_from_pairs, g_inf_from_plane, Pair, RotationSurrogate};
+use super::rotation::{self, g_inf_from_pairs, is_physical, plane_solution, Pair, RotationSurrogate};
 use super::{Estimate, Mode, Params, Reference, VanishingError};
 use crate::geometry::{Mat3, Vec3};
 
@@ -26,7 +27,7 @@ fn conditioned_rotation(g: &Mat3, max_defect: f64) -> Option<Mat3> {
 }
 
 fn tolerance(params: &Params, s1: f64, s2: f64) -> f64 {
-    params.match_tolerance.to_radians() + 4.0 * s1.hypot(s2)
+    params.match_tolerance.to_radians() + 5.0 * s1.hypot(s2)
 }
 
 /// Greedy nearest matching of predictions to unused current points; returns the matches
@@ -79,6 +80,7 @@ pub fn correspond(
     let mut used = vec![false; current.len()];
     match (g_n, reference.vanishing_line) {
         (Some(g), Some(l_star)) => {
+            let desired_points = conditioned_target(reference);
             let in_plane: Vec<(usize, Vec3)> = (0..n_ref)
                 .filter(|&r| reference.families[r].in_plane)
                 .map(|r| (r, g * reference.families[r].family.vanishing.direction))
@@ -106,9 +108,12 @@ pub fn correspond(
                                 continue;
                             }
                             let seed = [pair(reference, current, r1, c1), pair(reference, current, r2, c2)];
-                            let Ok(gi) = g_inf_from_plane(g, &l_star, &seed) else {
+                            let Ok((gi, homography)) = plane_solution(g, &l_star, &seed) else {
                                 continue;
                             };
+                            if !is_physical(&gi, &homography, &desired_points) {
+                                continue;
+                            }
                             let Some(r) = conditioned_rotation(&gi, params.max_defect) else {
                                 continue;
                             };
@@ -118,6 +123,18 @@ pub fn correspond(
                             u[c1] = true;
                             u[c2] = true;
                             // The seed itself must be consistent.
+                            let seed_max: f64 = [(r1, c1), (r2, c2)]
+                                .iter()
+                                .map(|&(rr, cc)| {
+                                    let p = r * reference.families[rr].family.vanishing.direction;
+                                    let f = &current[cc].vanishing;
+                                    sphere_angle(&p, &f.direction)
+                                        / tolerance(params, reference.families[rr].family.vanishing.sigma(), f.sigma())
+                                })
+                                .fold(0.0, f64::max);
+                            if seed_max > 1.0 {
+                                continue;
+                            }
                             let seed_residual: f64 = [(r1, c1), (r2, c2)]
                                 .iter()
                                 .map(|&(rr, cc)| {
@@ -127,7 +144,7 @@ pub fn correspond(
                                         / tolerance(params, reference.families[rr].family.vanishing.sigma(), f.sigma())
                                 })
                                 .sum();
-                            if seed_residual > 2.0 {
+                            if seed_residual > 2.0 || !(seed_residual.is_finite()) {
                                 continue;
                             }
                             let others: Vec<(usize, Vec3)> = off_ref
@@ -157,6 +174,7 @@ pub fn correspond(
             let refs: Vec<usize> = (0..n_ref.min(5)).collect();
             let curs: Vec<usize> = (0..current.len().min(6)).collect();
             let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
+            let mut rival: Option<usize> = None;
             for combo in combinations(&refs, 4) {
                 for perm in permutations(&curs, 4) {
                     let seed: Vec<Pair> = combo
@@ -178,20 +196,38 @@ pub fn correspond(
                     if combo.iter().zip(&perm).any(|(&rr, &cc)| l[rr] != Some(cc)) {
                         continue;
                     }
+                    if best.as_ref().is_some_and(|b| b.2 == l) {
+                        continue;
+                    }
                     if best
                         .as_ref()
                         .is_none_or(|b| count > b.0 || (count == b.0 && residual < b.1))
                     {
+                        rival = best.as_ref().map(|b| b.0);
                         best = Some((count, residual, l));
+                    } else if rival.is_none_or(|r| count > r) {
+                        rival = Some(count);
                     }
                 }
             }
-            if let Some((_, _, l)) = best {
-                labels = l;
+            // Four vanishing points fit any labelling exactly and only the rotation check
+            // tells labellings apart: if another one explains as many points, it is a guess.
+            if let Some((count, _, l)) = best {
+                if rival != Some(count) {
+                    labels = l;
+                }
             }
         }
     }
     labels
+}
+
+/// The desired target points in conditioned coordinates (empty without a target).
+fn conditioned_target(reference: &Reference) -> Vec<Vec3> {
+    reference
+        .target
+        .map(|t| t.iter().map(|p| reference.conditioning.point(p)).collect())
+        .unwrap_or_default()
 }
 
 fn combinations(items: &[usize], k: usize) -> Vec<Vec<usize>> {
@@ -261,10 +297,14 @@ pub fn estimate(
         .filter_map(|(r, c)| c.map(|c| pair(reference, current, r, c)))
         .collect();
     let paper = g_inf_from_pairs(&all).and_then(|g| RotationSurrogate::from_conditioned(&g, s, params.max_defect));
+    let desired_points = conditioned_target(reference);
     let plane = match (g_n, reference.vanishing_line) {
-        (Some(g), Some(l)) => Some(
-            g_inf_from_plane(g, &l, &off).and_then(|gi| RotationSurrogate::from_conditioned(&gi, s, params.max_defect)),
-        ),
+        (Some(g), Some(l)) => Some(plane_solution(g, &l, &off).and_then(|(gi, homography)| {
+            if !is_physical(&gi, &homography, &desired_points) {
+                return Err(rotation::RotationError::NotPhysical);
+            }
+            RotationSurrogate::from_conditioned(&gi, s, params.max_defect)
+        })),
         _ => None,
     };
     let (paper_ok, paper_error) = split(Some(paper));
@@ -276,11 +316,15 @@ pub fn estimate(
             let worst = [plane_error, paper_error].into_iter().flatten().find(|e| {
                 matches!(
                     e,
-                    rotation::RotationError::NotARotation(_) | rotation::RotationError::Degenerate(_)
+                    rotation::RotationError::NotARotation(_)
+                        | rotation::RotationError::NotPhysical
+                        | rotation::RotationError::Degenerate(_)
                 )
             });
             return Err(match worst {
-                Some(e @ rotation::RotationError::NotARotation(_)) => VanishingError::NotARotation(e),
+                Some(e @ (rotation::RotationError::NotARotation(_) | rotation::RotationError::NotPhysical)) => {
+                    VanishingError::NotARotation(e)
+                }
                 Some(e @ rotation::RotationError::Degenerate(_)) => VanishingError::CoplanarDirections(e),
                 _ => VanishingError::TooFewVanishingPoints {
                     matched: all.len(),
@@ -289,6 +333,30 @@ pub fn estimate(
             });
         }
     };
+    // Every labelled pair must agree with the result, and the two modes with each other:
+    // a wrong label that slipped through the rotation check shows here.
+    let r_c = s.matrix() * rotation.r_bar * s.inverse_matrix();
+    let mut worst: f64 = 0.0;
+    for (r, c) in labels.iter().enumerate().filter_map(|(r, c)| c.map(|c| (r, c))) {
+        let (a, b) = (&reference.families[r].family.vanishing, &current[c].vanishing);
+        let ratio = sphere_angle(&(r_c * a.direction), &b.direction) / tolerance(params, a.sigma(), b.sigma());
+        worst = worst.max(ratio);
+    }
+    if !(worst <= 1.0) {
+        return Err(VanishingError::Inconsistent(format!(
+            "a labelled vanishing point is {worst:.1} tolerances off R_bar"
+        )));
+    }
+    if let (Some(a), Some(b)) = (&paper_ok, &plane_ok) {
+        let relative = a.r_bar.try_inverse().map(|ai| ai * b.r_bar);
+        let angle = relative.map_or(f64::INFINITY, |m| ((m.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos());
+        if !(angle <= params.mode_agreement.to_radians()) {
+            return Err(VanishingError::Inconsistent(format!(
+                "modes (a) and (b) differ by {:.2} deg",
+                angle.to_degrees()
+            )));
+        }
+    }
     Ok(Estimate {
         rotation,
         mode,

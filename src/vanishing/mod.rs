@@ -79,6 +79,8 @@ pub struct Params {
     pub in_plane_tolerance: f64,
     /// Two vanishing points this close (plus four combined sigmas) can match, degrees.
     pub match_tolerance: f64,
+    /// Modes (a) and (b), when both are formed, must agree to this, degrees.
+    pub mode_agreement: f64,
     /// Largest eigenvalue-modulus defect of an accepted `R_bar`.
     pub max_defect: f64,
     /// Tracking: search for each segment this far from its predicted line, px.
@@ -109,7 +111,8 @@ impl Default for Params {
             max_families: 8,
             seed: 7,
             in_plane_tolerance: 0.5,
-            match_tolerance: 1.0,
+            match_tolerance: 0.1,
+            mode_agreement: 1.0,
             max_defect: 0.02,
             track_search: 6.0,
             track_keep: 0.5,
@@ -140,6 +143,9 @@ pub enum VanishingError {
     /// The estimate is not a conjugate rotation (a bad match or a bad measurement).
     #[error("R_bar rejected: {0}")]
     NotARotation(RotationError),
+    /// The labelled pairs or the two modes disagree with the estimate (a wrong label).
+    #[error("R_bar rejected: {0}")]
+    Inconsistent(String),
 }
 
 /// A vanishing point of the desired image, with what the reference knows about it.

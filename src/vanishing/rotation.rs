@@ -39,6 +39,10 @@ pub enum RotationError {
     /// points; or the off-plane ones degenerate).
     #[error("degenerate directions (coplanar or collinear vanishing points): conditioning {0:.1e}")]
     Degenerate(f64),
+    /// Mode (b)'s solution puts the target behind the camera (a depth ratio or `d / d*`
+    /// not positive): a wrong label or a bad measurement.
+    #[error("the solution is not physical (a depth ratio is not positive)")]
+    NotPhysical,
     /// The estimate is not similar to a rotation.
     #[error("not a conjugate rotation: eigenvalue moduli off 1 by {0:.3}")]
     NotARotation(f64),
@@ -116,6 +120,16 @@ pub fn g_inf_from_pairs(pairs: &[Pair]) -> Result<Mat3, RotationError> {
 /// (desired to current), its vanishing line `l_star` in the desired image and two or more
 /// off-plane pairs.
 pub fn g_inf_from_plane(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<Mat3, RotationError> {
+    plane_solution(g_n, l_star, pairs).map(|s| s.0)
+}
+
+/// Mode (b) with the target homography at the same scale: `(G_inf, g33 G_n)`, i.e.
+/// `G_inf = g33 G_n - x l*^T` for the solved `(g33, x)`. Dividing both by
+/// `cbrt(det G_inf)` gives `R_bar` and the pixel homography `G = A H A^-1` itself, whose
+/// third row yields the depth ratios `alpha_i = 1 / (G p_i*)_3` (servo-math §2.5): they
+/// must all be positive for a physical solution (cheirality), which rejects labellings the
+/// rotation check alone lets through.
+pub fn plane_solution(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<(Mat3, Mat3), RotationError> {
     if pairs.len() < 2 {
         return Err(RotationError::TooFewPairs {
             found: pairs.len(),
@@ -125,7 +139,7 @@ pub fn g_inf_from_plane(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<Mat
     let g_n = g_n / g_n.norm();
     let l_star = l_star.normalize();
     let build = |q: &Vector4<f64>| g_n * q[0] - Vec3::new(q[1], q[2], q[3]) * l_star.transpose();
-    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<Mat3, RotationError> {
+    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<(Mat3, Mat3), RotationError> {
         let mut normal = Matrix4::zeros();
         for p in pairs {
             let s = skew(&p.current);
@@ -147,10 +161,27 @@ pub fn g_inf_from_plane(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<Mat
             return Err(RotationError::Degenerate(cond));
         }
         let q: Vector4<f64> = eig.eigenvectors.column(order[0]).into_owned();
-        Ok(build(&q))
+        Ok((build(&q), g_n * q[0]))
     };
-    let first = solve(&|_| 1.0)?;
+    let first = solve(&|_| 1.0)?.0;
     solve(&|p| (first * p.desired).norm().max(1e-12))
+}
+
+/// Depth ratios `alpha_i = 1 / (G p_i*)_3` of conditioned desired points under the
+/// conditioned homography `g` (the conditioning keeps third coordinates).
+pub fn depth_ratios(g: &Mat3, desired: &[Vec3]) -> Vec<f64> {
+    desired.iter().map(|p| 1.0 / (g * p)[2]).collect()
+}
+
+/// Whether mode (b)'s solution is physical: `det G > 0` (the distance ratio `d / d*`) and
+/// every depth ratio positive.
+pub fn is_physical(g_inf: &Mat3, homography: &Mat3, desired: &[Vec3]) -> bool {
+    let k = g_inf.determinant().cbrt();
+    if !(k.is_finite() && k != 0.0) {
+        return false;
+    }
+    let g = homography / k;
+    g.determinant() > 0.0 && depth_ratios(&g, desired).iter().all(|a| *a > 0.0 && a.is_finite())
 }
 
 /// `G / cbrt(det G)`: the representative with determinant one (either sign of `G`).
