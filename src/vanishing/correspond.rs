@@ -270,6 +270,8 @@ fn pair(reference: &Reference, current: &[Family], r: usize, c: usize) -> Pair {
         desired: a.direction,
         current: b.direction,
         sigma: a.sigma().hypot(b.sigma()),
+        desired_covariance: a.covariance,
+        current_covariance: b.covariance,
     }
 }
 

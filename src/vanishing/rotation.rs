@@ -16,9 +16,10 @@
 //!   suffice (four equations for a ray in four unknowns, one to spare). In-plane pairs
 //!   (`l*^T v* = 0`) say nothing about `(g33, x)` and are left out.
 //!
-//! Either way the rows of a pair are divided by `|G v*|` of a first solution and the
-//! system solved again, so every pair counts by its angular error, weighted by its
-//! uncertainty. Scale and sign: `R_bar = G_inf / cbrt(det G_inf)` (real cube root). The
+//! Either way a first solution with isotropic weights is followed by a second in which
+//! every pair's residual is whitened by its full (anisotropic) uncertainty in both images,
+//! carried through the first solution ([`whitened_left`]): a far vanishing point, known
+//! well across its direction and poorly along it, counts only where it is known. Scale and sign: `R_bar = G_inf / cbrt(det G_inf)` (real cube root). The
 //! result must be a conjugate rotation: eigenvalue moduli `1, 1, 1`.
 
 use crate::geometry::{Conditioning, Mat3, Vec3};
@@ -48,15 +49,70 @@ pub enum RotationError {
     NotARotation(f64),
 }
 
-/// A vanishing-point pair in conditioned coordinates, with a weight `1 / sigma`.
+/// A vanishing-point pair in conditioned coordinates, with its uncertainty.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pair {
     /// Desired image (unit).
     pub desired: Vec3,
     /// Current image (unit).
     pub current: Vec3,
-    /// Angular standard deviation of the pair (both images), radians.
+    /// Angular standard deviation of the pair (both images, worst axis), radians.
     pub sigma: f64,
+    /// Covariance of `desired` (tangent plane).
+    pub desired_covariance: Mat3,
+    /// Covariance of `current` (tangent plane).
+    pub current_covariance: Mat3,
+}
+
+impl Pair {
+    /// A pair with isotropic uncertainty `sigma` in each image (tests, synthetic data).
+    pub fn isotropic(desired: Vec3, current: Vec3, sigma: f64) -> Pair {
+        let (d, c) = (desired.normalize(), current.normalize());
+        let tangent = |v: &Vec3| (Mat3::identity() - v * v.transpose()) * (sigma * sigma / 2.0);
+        Pair {
+            desired: d,
+            current: c,
+            sigma,
+            desired_covariance: tangent(&d),
+            current_covariance: tangent(&c),
+        }
+    }
+}
+
+/// Angular floor added to every pair's uncertainty (model error), radians.
+const SIGMA_FLOOR: f64 = 3e-5;
+
+/// The 2x3 left factor `L` of a pair's whitened residual `L M v*`, for a model `M`.
+///
+/// The residual `e = [v]x (M v*) / |M v*|` is (to first order) the angular misfit turned by
+/// 90 degrees in the tangent plane at `v`. Its covariance is
+/// `[u]x C_v [u]x^T + J C_v* J^T` with `u = M v* / |M v*|` and `J = [v]x (I - u u^T) M / |M v*|`;
+/// expressed in a basis `E` of the tangent plane at `v` and whitened by `W` (`W^T W` the
+/// inverse covariance), `L = W E [v]x / |M v*|`. Without a model (first pass), `L` is
+/// `[v]x / sigma` restricted to `E`.
+fn whitened_left(p: &Pair, model: Option<&Mat3>) -> nalgebra::Matrix2x3<f64> {
+    let v = p.current;
+    let helper = if v[0].abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+    let e1 = v.cross(&helper).normalize();
+    let e2 = v.cross(&e1);
+    let e = nalgebra::Matrix2x3::from_rows(&[e1.transpose(), e2.transpose()]);
+    let s = skew(&v);
+    let Some(m) = model else {
+        return e * s / p.sigma.max(SIGMA_FLOOR);
+    };
+    let mv = m * p.desired;
+    let norm = mv.norm().max(1e-300);
+    let u = mv / norm;
+    let su = skew(&u);
+    let j = s * (Mat3::identity() - u * u.transpose()) * m / norm;
+    let cov = su * p.current_covariance * su.transpose() + j * p.desired_covariance * j.transpose();
+    let cov2 = e * cov * e.transpose() + nalgebra::Matrix2::identity() * SIGMA_FLOOR.powi(2);
+    // W with W^T W = cov2^-1: the transposed Cholesky factor of the inverse.
+    let w = match cov2.try_inverse().and_then(|inv| inv.cholesky()) {
+        Some(c) => c.l().transpose(),
+        None => nalgebra::Matrix2::identity() / p.sigma.max(SIGMA_FLOOR),
+    };
+    w * e * s / norm
 }
 
 /// `[v]x`.
@@ -92,16 +148,15 @@ pub fn g_inf_from_pairs(pairs: &[Pair]) -> Result<Mat3, RotationError> {
             needed: 4,
         });
     }
-    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<Mat3, RotationError> {
-        let mut rows = DMatrix::zeros(3 * pairs.len(), 9);
+    let solve = |model: Option<&Mat3>| -> Result<Mat3, RotationError> {
+        let mut rows = DMatrix::zeros(2 * pairs.len(), 9);
         for (k, p) in pairs.iter().enumerate() {
-            let s = skew(&p.current);
-            let w = 1.0 / (p.sigma.max(1e-9) * scale(p));
-            // ([v]x G v*)_r = sum_{c,j} s_rc G_cj v*_j.
-            for r in 0..3 {
+            let left = whitened_left(p, model);
+            // (L G v*)_r = sum_{c,j} L_rc G_cj v*_j.
+            for r in 0..2 {
                 for c in 0..3 {
                     for j in 0..3 {
-                        rows[(3 * k + r, 3 * c + j)] = w * s[(r, c)] * p.desired[j];
+                        rows[(2 * k + r, 3 * c + j)] = left[(r, c)] * p.desired[j];
                     }
                 }
             }
@@ -112,8 +167,8 @@ pub fn g_inf_from_pairs(pairs: &[Pair]) -> Result<Mat3, RotationError> {
         }
         Ok(Mat3::from_row_slice(g.as_slice()))
     };
-    let first = solve(&|_| 1.0)?;
-    solve(&|p| (first * p.desired).norm().max(1e-12))
+    let first = solve(None)?;
+    solve(Some(&first))
 }
 
 /// Mode (b): `G_inf = g33 G_n - x l*^T` (conditioned) from the target's homography `g_n`
@@ -139,15 +194,14 @@ pub fn plane_solution(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<(Mat3
     let g_n = g_n / g_n.norm();
     let l_star = l_star.normalize();
     let build = |q: &Vector4<f64>| g_n * q[0] - Vec3::new(q[1], q[2], q[3]) * l_star.transpose();
-    let solve = |scale: &dyn Fn(&Pair) -> f64| -> Result<(Mat3, Mat3), RotationError> {
+    let solve = |model: Option<&Mat3>| -> Result<(Mat3, Mat3), RotationError> {
         let mut normal = Matrix4::zeros();
         for p in pairs {
-            let s = skew(&p.current);
-            let w = 1.0 / (p.sigma.max(1e-9) * scale(p));
-            let c0 = s * (g_n * p.desired);
-            let c = -s * l_star.dot(&p.desired);
-            for r in 0..3 {
-                let row = Vector4::new(c0[r], c[(r, 0)], c[(r, 1)], c[(r, 2)]) * w;
+            let left = whitened_left(p, model);
+            let c0 = left * (g_n * p.desired);
+            let c = -left * l_star.dot(&p.desired);
+            for r in 0..2 {
+                let row = Vector4::new(c0[r], c[(r, 0)], c[(r, 1)], c[(r, 2)]);
                 normal += row * row.transpose();
             }
         }
@@ -163,8 +217,8 @@ pub fn plane_solution(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<(Mat3
         let q: Vector4<f64> = eig.eigenvectors.column(order[0]).into_owned();
         Ok((build(&q), g_n * q[0]))
     };
-    let first = solve(&|_| 1.0)?.0;
-    solve(&|p| (first * p.desired).norm().max(1e-12))
+    let first = solve(None)?.0;
+    solve(Some(&first))
 }
 
 /// Depth ratios `alpha_i = 1 / (G p_i*)_3` of conditioned desired points under the
@@ -276,11 +330,7 @@ mod tests {
     fn pairs_for(r: &Mat3, dirs: &[Vec3], s: &Conditioning) -> Vec<Pair> {
         let (a, sm) = (a(), s.matrix());
         dirs.iter()
-            .map(|d| Pair {
-                desired: (sm * a * d).normalize(),
-                current: (sm * a * r * d).normalize(),
-                sigma: 1e-4,
-            })
+            .map(|d| Pair::isotropic(sm * a * d, sm * a * r * d, 1e-4))
             .collect()
     }
 
