@@ -64,13 +64,22 @@ fn random_camera(rng: &mut impl Rng) -> TrueCamera {
     )
 }
 
-/// Whole target in the image (20 px margin) and not hidden.
+/// Whole target in the image (20 px margin) and not hidden: every disk's centre and eight
+/// points around it, just outside its rim, are seen directly.
 fn target_in_view(camera: &TrueCamera, world: &World, camera_from_world: &Pose) -> bool {
     let scene = avs::sim::render::raster::Scene::new(world, camera, camera_from_world);
-    world.target_points_in_world.iter().all(|p| {
-        let x = camera_from_world.transform_point(p);
-        camera.project(&x).is_some_and(|q| {
-            q.u > 20.0 && q.v > 20.0 && q.u < 619.0 && q.v < 459.0 && (scene.sample(q.u, q.v).depth - x[2]).abs() < 0.01
+    world.target_points_in_world.iter().all(|o| {
+        (0..9).all(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 8.0;
+            let r = if k == 8 { 0.0 } else { 1.3 * RADIUS };
+            let x = camera_from_world.transform_point(&(o + Vec3::new(r * a.cos(), r * a.sin(), 0.0)));
+            camera.project(&x).is_some_and(|q| {
+                q.u > 20.0
+                    && q.v > 20.0
+                    && q.u < 619.0
+                    && q.v < 459.0
+                    && (scene.sample(q.u, q.v).depth - x[2]).abs() < 0.01
+            })
         })
     })
 }
@@ -201,6 +210,11 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
         let desired_target = target::detect(&desired_image, &model(), &target::Params::default(), None)
             .expect("target in the desired image");
         let current_target = target::detect(&image, &model(), &target::Params::default(), None);
+        if std::env::var("AVS_DEBUG").is_ok() {
+            if let Err(e) = &current_target {
+                println!("target not found: {e}");
+            }
+        }
         let reference = Reference::from_image(&desired_image, Some(desired_target.points), &params).unwrap();
         let mut estimator = Estimator::new(reference.clone(), params.clone());
         let result = estimator.process(&image, current_target.as_ref().ok().map(|d| &d.points));
