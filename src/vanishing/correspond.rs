@@ -108,15 +108,58 @@ pub fn correspond(
                                 continue;
                             }
                             let seed = [pair(reference, current, r1, c1), pair(reference, current, r2, c2)];
+                            let dbg = std::env::var("AVS_DEBUG_SEEDS").is_ok();
                             let Ok((gi, homography)) = plane_solution(g, &l_star, &seed) else {
+                                if dbg {
+                                    eprintln!(
+                                        "seed {r1}->{c1} {r2}->{c2}: solve failed {:?}",
+                                        plane_solution(g, &l_star, &seed).err()
+                                    );
+                                }
                                 continue;
                             };
                             if !is_physical(&gi, &homography, &desired_points) {
+                                if dbg {
+                                    eprintln!("seed {r1}->{c1} {r2}->{c2}: not physical");
+                                }
                                 continue;
                             }
                             let Some(r) = conditioned_rotation(&gi, params.max_defect) else {
+                                if dbg {
+                                    eprintln!(
+                                        "seed {r1}->{c1} {r2}->{c2}: defect {:?}",
+                                        rotation::unit_determinant(&gi).map(|r| rotation::rotation_defect(&r))
+                                    );
+                                }
                                 continue;
                             };
+                            if dbg {
+                                let per: Vec<f64> = [(r1, c1), (r2, c2)]
+                                    .iter()
+                                    .map(|&(rr, cc)| {
+                                        let p = r * reference.families[rr].family.vanishing.direction;
+                                        let f = &current[cc].vanishing;
+                                        sphere_angle(&p, &f.direction)
+                                            / tolerance(
+                                                params,
+                                                reference.families[rr].family.vanishing.sigma(),
+                                                f.sigma(),
+                                            )
+                                    })
+                                    .collect();
+                                eprintln!(
+                                    "seed {r1}->{c1} {r2}->{c2}: residual/tol {per:?}, tol {:?}",
+                                    [(r1, c1), (r2, c2)]
+                                        .iter()
+                                        .map(|&(rr, cc)| tolerance(
+                                            params,
+                                            reference.families[rr].family.vanishing.sigma(),
+                                            current[cc].vanishing.sigma()
+                                        )
+                                        .to_degrees())
+                                        .collect::<Vec<_>>()
+                                );
+                            }
                             let (mut l, mut u) = (labels.clone(), used.clone());
                             l[r1] = Some(c1);
                             l[r2] = Some(c2);

@@ -93,7 +93,7 @@ impl Default for Params {
     fn default() -> Self {
         Self {
             detector: LineDetector::default(),
-            min_segment_length: 20.0,
+            min_segment_length: 15.0,
             profile_half_width: 3.0,
             profile_spacing: 1.5,
             max_profiles: 40,
@@ -113,7 +113,7 @@ impl Default for Params {
             in_plane_tolerance: 0.5,
             match_tolerance: 0.1,
             mode_agreement: 1.0,
-            max_defect: 0.02,
+            max_defect: 0.05,
             track_search: 6.0,
             track_keep: 0.5,
         }
