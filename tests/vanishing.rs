@@ -234,6 +234,15 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
             let v = s.unapply(&f.vanishing.direction);
             let (k, e) = nearest(&v, &true_vps);
             if e < 1.0 {
+                if std::env::var("AVS_DEBUG_Z").is_ok() {
+                    let t = s.apply(&true_vps[k]);
+                    let z = f.vanishing.angle_to(&t) / f.vanishing.sigma();
+                    println!(
+                        "zscore family {k} {z:.2} err {e:.4} sigma {:.4} n {}",
+                        f.vanishing.sigma().to_degrees(),
+                        f.segments.len()
+                    );
+                }
                 report.vp_errors.push(e);
                 family_of_current.push(Some(k));
             } else {
@@ -367,7 +376,14 @@ impl Report {
 /// views whose sloped-roof family is missed or biased (see BENCHMARKS.md).
 #[test]
 fn rotation_surrogate_over_random_poses_noise_free() {
-    let mut r = run(200, 11, RenderParams::default());
+    let mut r = run(
+        200,
+        11,
+        RenderParams {
+            samples_per_pixel: 64,
+            ..RenderParams::default()
+        },
+    );
     r.print("noise-free");
     assert!(percentile(&mut r.vp_errors, 0.5) <= 0.02, "vanishing-point median");
     assert!(percentile(&mut r.theta[1], 0.5) <= 0.07, "mode (b) theta median");

@@ -380,7 +380,7 @@ pub fn estimate(
     };
     // Every labelled pair must agree with the result, and the two modes with each other:
     // a wrong label that slipped through the rotation check shows here.
-    let r_c = s.matrix() * rotation.r_bar * s.inverse_matrix();
+    let r_c = s.matrix() * rotation.measured * s.inverse_matrix();
     let mut worst: f64 = 0.0;
     for (r, c) in labels.iter().enumerate().filter_map(|(r, c)| c.map(|c| (r, c))) {
         let (a, b) = (&reference.families[r].family.vanishing, &current[c].vanishing);
@@ -393,7 +393,7 @@ pub fn estimate(
         )));
     }
     if let (Some(a), Some(b)) = (&paper_ok, &plane_ok) {
-        let relative = a.r_bar.try_inverse().map(|ai| ai * b.r_bar);
+        let relative = a.measured.try_inverse().map(|ai| ai * b.measured);
         let angle = relative.map_or(f64::INFINITY, |m| ((m.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos());
         if !(angle <= params.mode_agreement.to_radians()) {
             return Err(VanishingError::Inconsistent(format!(

@@ -254,15 +254,19 @@ pub fn rotation_defect(r: &Mat3) -> f64 {
 /// The rotation surrogate and the signals the controller takes from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RotationSurrogate {
-    /// `R_bar = A R A^-1` in pixels, `det = 1`.
+    /// `R_bar = A R A^-1` in pixels: the measured estimate moved to the nearest conjugate
+    /// rotation ([`nearest_conjugate_rotation`]), `det = 1`.
     pub r_bar: Mat3,
     /// `theta_bar = acos((tr R_bar - 1) / 2)` (21), radians in `[0, pi]`.
     pub theta_bar: f64,
     /// `u_bar`: unit eigenvector of `R_bar` for eigenvalue one (pixel coordinates), signed so
     /// that `det[u_bar, w, R_bar w] > 0`. Scale: unit norm in pixels.
     pub u_bar: Vec3,
-    /// Eigenvalue-modulus defect of `R_bar`.
+    /// Eigenvalue-modulus defect of the measured estimate (before it is made exact).
     pub defect: f64,
+    /// The least-squares estimate itself (pixels, `det = 1`), which the vanishing-point
+    /// pairs were fitted to; `r_bar` is it made an exact conjugate rotation.
+    pub measured: Mat3,
 }
 
 impl RotationSurrogate {
@@ -277,8 +281,11 @@ impl RotationSurrogate {
         if !(defect <= max_defect) {
             return Err(RotationError::NotARotation(defect));
         }
-        let r_bar = conditioning.inverse_matrix() * r_c * conditioning.matrix();
-        Ok(Self::from_r_bar(r_bar, defect))
+        let to_pixels = |m: &Mat3| conditioning.inverse_matrix() * m * conditioning.matrix();
+        let exact = nearest_conjugate_rotation(&r_c).unwrap_or(r_c);
+        let mut out = Self::from_r_bar(to_pixels(&exact), defect);
+        out.measured = to_pixels(&r_c);
+        Ok(out)
     }
 
     /// `theta_bar` and `u_bar` of a given `R_bar` (pixels).
@@ -290,6 +297,7 @@ impl RotationSurrogate {
             theta_bar,
             u_bar,
             defect,
+            measured: r_bar,
         }
     }
 
@@ -297,6 +305,45 @@ impl RotationSurrogate {
     pub fn theta_u(&self) -> Vec3 {
         self.u_bar * self.theta_bar
     }
+}
+
+/// The conjugate rotation nearest `r` in its eigenvalues: with `r = V diag(mu, B) V^-1`
+/// (`V = [u, p1, p2]`, `u` the eigenvector of the real eigenvalue `mu`, `p1, p2` spanning
+/// the invariant plane of the complex pair, which is the range of `r - mu I`), replace
+/// `mu` by one and `B` by `B / sqrt(det B)` (eigenvalues `e^(+-i theta)`), keeping `u`,
+/// the plane and the angle. Measurement noise leaves `|lambda| != 1`, and then (21) on the
+/// trace mixes the modulus error into `theta_bar`; after this, (21) returns `arg lambda`.
+/// Similarity-covariant, so it commutes with the pixel conditioning. `None` if `r` has no
+/// complex pair (a rotation by about 0 or 180 degrees).
+pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
+    let lambda = r.complex_eigenvalues();
+    let k = (0..3).min_by(|&a, &b| lambda[a].im.abs().total_cmp(&lambda[b].im.abs()))?;
+    let others: Vec<usize> = (0..3).filter(|&j| j != k).collect();
+    if !(lambda[others[0]].im.abs() > 1e-9 && lambda[others[1]].im.abs() > 1e-9) {
+        return None;
+    }
+    let mu = lambda[k].re;
+    let m = r - Mat3::identity() * mu;
+    let svd = m.svd(true, true);
+    let (u_mat, v_t) = (svd.u?, svd.v_t?);
+    let mut order = [0usize, 1, 2];
+    order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
+    let u = v_t.row(order[2]).transpose();
+    let v = Mat3::from_columns(&[
+        u,
+        u_mat.column(order[0]).into_owned(),
+        u_mat.column(order[1]).into_owned(),
+    ]);
+    let c = v.try_inverse()? * r * v;
+    let b = c.fixed_view::<2, 2>(1, 1).into_owned();
+    let det = b.determinant();
+    if !(det > 0.0) {
+        return None;
+    }
+    let mut d = Mat3::identity();
+    d.fixed_view_mut::<2, 2>(1, 1).copy_from(&(b / det.sqrt()));
+    let out = v * d * v.try_inverse()?;
+    out.iter().all(|x| x.is_finite()).then_some(out)
 }
 
 /// The unit null vector of `R - I` (from its SVD), signed by `det[u, w, R w] > 0` with
@@ -371,6 +418,28 @@ mod tests {
             g_inf_from_pairs(&pairs_for(&r, &dirs, &s)),
             Err(RotationError::Degenerate(_))
         ));
+    }
+
+    #[test]
+    fn the_nearest_conjugate_rotation_keeps_angle_and_axis() {
+        let a = a();
+        let r = so3::exp(&Vec3::new(0.2, -0.5, 0.9));
+        let r_bar = a * r * a.try_inverse().unwrap();
+        // Exact input: unchanged.
+        let p = nearest_conjugate_rotation(&r_bar).unwrap();
+        assert!((p - r_bar).norm() < 1e-9 * r_bar.norm());
+        // Moduli perturbed (scale the complex plane by 1.01, the axis by 0.98): the angle
+        // by (21) and the axis come back.
+        let v = a * so3::angle_axis(&r).axis;
+        let helper = v.cross(&Vec3::x());
+        let w = Mat3::from_columns(&[v, helper, v.cross(&helper)]);
+        let bent = w * Mat3::from_diagonal(&Vec3::new(0.98, 1.01, 1.01)) * w.try_inverse().unwrap();
+        let noisy = r_bar * bent;
+        let q = nearest_conjugate_rotation(&noisy).unwrap();
+        assert!(rotation_defect(&q) < 1e-9);
+        let est = RotationSurrogate::from_r_bar(q, 0.0);
+        assert!((est.theta_bar - so3::angle_axis(&r).theta).abs() < 1e-9);
+        assert!((est.u_bar - v.normalize()).norm() < 1e-6);
     }
 
     #[test]
