@@ -368,12 +368,30 @@ impl Report {
     fn success(&self, m: usize) -> f64 {
         1.0 - self.failures[m] as f64 / self.views as f64
     }
+
+    /// The targets, for both modes: vanishing-point direction error median, theta
+    /// error median and 95th percentile (degrees), the sign of `u_bar` right in every view
+    /// with theta above 1 degree, and no accepted `R_bar` off by more than 1 degree.
+    fn assert_targets(&mut self, vp_median: f64, theta_median: f64, theta_p95: f64) {
+        let vp = percentile(&mut self.vp_errors, 0.5);
+        assert!(vp <= vp_median, "vanishing-point median {vp}");
+        for m in 0..2 {
+            let (median, p95, max) = (
+                percentile(&mut self.theta[m], 0.5),
+                percentile(&mut self.theta[m], 0.95),
+                percentile(&mut self.theta[m], 1.0),
+            );
+            assert!(median <= theta_median, "mode {m}: theta median {median}");
+            assert!(p95 <= theta_p95, "mode {m}: theta p95 {p95}");
+            assert!(max <= 1.0, "mode {m}: an accepted R_bar off by {max} deg");
+            assert_eq!(self.sign_wrong[m], 0, "mode {m}: u_bar sign wrong");
+        }
+    }
 }
 
 /// Figures for BENCHMARKS.md: `cargo test --release --test vanishing -- --nocapture`.
-/// The tolerances are today's measured performance with a margin, not yet the issue's
-/// targets (median 0.05 deg for theta with an estimate in every view): the failures are
-/// views whose sloped-roof family is missed or biased (see BENCHMARKS.md).
+/// Noise-free frames are rendered with 64 anti-aliasing samples, so that the renderer's
+/// own sampling noise (about 0.005 px on an edge) is well below what is measured.
 #[test]
 fn rotation_surrogate_over_random_poses_noise_free() {
     let mut r = run(
@@ -400,9 +418,8 @@ fn rotation_surrogate_over_random_poses_with_noise_and_blur() {
     };
     let mut r = run(200, 12, params);
     r.print("noise 2, blur 0.8");
-    assert!(percentile(&mut r.vp_errors, 0.5) <= 0.04, "vanishing-point median");
-    assert!(percentile(&mut r.theta[1], 0.5) <= 0.09, "mode (b) theta median");
-    assert!(r.success(1) >= 0.4, "success rate");
+    r.assert_targets(0.05, 0.05, 0.2);
+    assert!(r.success(1) >= 0.85 && r.success(0) >= 0.8, "success rates");
 }
 
 /// A degenerate world must give a readable error and no `R_bar`, never a panic.
@@ -461,6 +478,100 @@ fn a_lone_plate_gives_too_few_vanishing_points() {
         | Err(VanishingError::CoplanarDirections(_)) => {}
         other => panic!("expected too few vanishing points, got {other:?}"),
     }
+}
+
+/// Index of the reference family whose vanishing point is the true one of world family
+/// `k` (within 1 degree after `A^-1`), if any.
+fn reference_label(reference: &Reference, camera: &TrueCamera, world: &World, k: usize) -> Option<usize> {
+    let truth = Truth::new(camera, world, &Pose::identity());
+    let a_inv = camera.true_intrinsics().inverse_matrix();
+    let t = truth.desired_vanishing_points[k].vector();
+    reference.families.iter().position(|f| {
+        let v = reference.conditioning.unapply(&f.family.vanishing.direction);
+        direction_error(&a_inv, &v, &t) < 1.0
+    })
+}
+
+#[test]
+fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
+    let mut world = alcove(21);
+    let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
+    let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
+    let model = model();
+    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+        .unwrap()
+        .points;
+    let params = Params::default();
+    let reference = Reference::from_image(&desired, Some(p_star), &params).unwrap();
+    let roof = reference_label(&reference, &camera, &world, 3).expect("the roof family in the desired image");
+    // A board in front of the alcove's top hides the sloped roof, not the target.
+    world.add_occluder(0.0, -0.31, 0.2, 0.3, 0.5);
+    let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.3), Vec3::new(0.02, -0.01, 0.05))
+        * world.desired_from_world;
+    let image = render(&world, &camera, &pose, &RenderParams::default(), 1);
+    let p = target::detect(&image, &model, &target::Params::default(), None)
+        .unwrap()
+        .points;
+    let mut estimator = Estimator::new(reference, params);
+    let result = estimator.process(&image, Some(&p));
+    assert_eq!(result.status[roof], FamilyStatus::Lost, "{:?}", result.status);
+    match result.estimate {
+        Err(VanishingError::TooFewVanishingPoints { off_plane, .. }) => assert!(off_plane <= 1),
+        other => panic!("expected too few vanishing points, got {other:?}"),
+    }
+}
+
+/// A 60-frame approach from a random pose to the desired one: after the first frame every
+/// frame is tracked, the labels never change and `theta_bar` stays within 0.1 degree.
+#[test]
+fn tracking_follows_the_families_along_an_approach() {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(31);
+    let world = alcove(31);
+    let camera = random_camera(&mut rng);
+    let start = random_pose(&mut rng, &world, &camera, 0.5);
+    let desired_from_camera = (start * world.desired_from_world.inverse()).inverse();
+    let path = avs::sim::trajectory::smooth_path(&desired_from_camera, 60, 30.0);
+    let render_params = RenderParams {
+        noise_sigma: 1.0,
+        blur_sigma_px: 0.5,
+        ..RenderParams::default()
+    };
+    let desired = render(&world, &camera, &world.desired_from_world, &render_params, 1000);
+    let model = model();
+    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+        .unwrap()
+        .points;
+    let params = Params::default();
+    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
+    let mut tracker = target::Tracker::new(model, target::Params::default(), Some(p_star));
+    let (mut tracked, mut worst, mut labels) = (0, 0.0f64, None);
+    for (k, step) in path.iter().enumerate() {
+        let camera_from_desired = step.desired_from_camera.inverse();
+        let image = render(
+            &world,
+            &camera,
+            &(camera_from_desired * world.desired_from_world),
+            &render_params,
+            k as u64,
+        );
+        let observation = tracker.process(&image).expect("target tracked");
+        let points = observation.points.map(|p| p.pixel);
+        let result = estimator.process(&image, Some(&points));
+        let estimate = result.estimate.as_ref().unwrap_or_else(|e| panic!("frame {k}: {e}"));
+        let truth = Truth::new(&camera, &world, &camera_from_desired);
+        worst = worst.max((estimate.rotation.theta_bar - truth.theta).abs().to_degrees());
+        if result.tracked {
+            tracked += 1;
+        }
+        let pairs: Vec<usize> = result.pairs().iter().map(|p| p.0).collect();
+        if let Some(previous) = &labels {
+            assert_eq!(&pairs, previous, "frame {k}: labels changed");
+        }
+        labels = Some(pairs);
+    }
+    println!("tracking: {tracked}/59 frames tracked, worst theta error {worst:.4} deg");
+    assert_eq!(tracked, 59, "every frame after the first tracked");
+    assert!(worst <= 0.1, "worst theta error {worst} deg");
 }
 
 #[test]

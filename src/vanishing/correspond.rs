@@ -100,6 +100,7 @@ pub fn correspond(
                 })
                 .collect();
             let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
+            let mut rival: Option<(usize, f64)> = None;
             for (a, &r1) in off_ref.iter().enumerate() {
                 for &r2 in &off_ref[a + 1..] {
                     for &c1 in &off_cur {
@@ -108,58 +109,15 @@ pub fn correspond(
                                 continue;
                             }
                             let seed = [pair(reference, current, r1, c1), pair(reference, current, r2, c2)];
-                            let dbg = std::env::var("AVS_DEBUG_SEEDS").is_ok();
                             let Ok((gi, homography)) = plane_solution(g, &l_star, &seed) else {
-                                if dbg {
-                                    eprintln!(
-                                        "seed {r1}->{c1} {r2}->{c2}: solve failed {:?}",
-                                        plane_solution(g, &l_star, &seed).err()
-                                    );
-                                }
                                 continue;
                             };
                             if !is_physical(&gi, &homography, &desired_points) {
-                                if dbg {
-                                    eprintln!("seed {r1}->{c1} {r2}->{c2}: not physical");
-                                }
                                 continue;
                             }
                             let Some(r) = conditioned_rotation(&gi, params.max_defect) else {
-                                if dbg {
-                                    eprintln!(
-                                        "seed {r1}->{c1} {r2}->{c2}: defect {:?}",
-                                        rotation::unit_determinant(&gi).map(|r| rotation::rotation_defect(&r))
-                                    );
-                                }
                                 continue;
                             };
-                            if dbg {
-                                let per: Vec<f64> = [(r1, c1), (r2, c2)]
-                                    .iter()
-                                    .map(|&(rr, cc)| {
-                                        let p = r * reference.families[rr].family.vanishing.direction;
-                                        let f = &current[cc].vanishing;
-                                        sphere_angle(&p, &f.direction)
-                                            / tolerance(
-                                                params,
-                                                reference.families[rr].family.vanishing.sigma(),
-                                                f.sigma(),
-                                            )
-                                    })
-                                    .collect();
-                                eprintln!(
-                                    "seed {r1}->{c1} {r2}->{c2}: residual/tol {per:?}, tol {:?}",
-                                    [(r1, c1), (r2, c2)]
-                                        .iter()
-                                        .map(|&(rr, cc)| tolerance(
-                                            params,
-                                            reference.families[rr].family.vanishing.sigma(),
-                                            current[cc].vanishing.sigma()
-                                        )
-                                        .to_degrees())
-                                        .collect::<Vec<_>>()
-                                );
-                            }
                             let (mut l, mut u) = (labels.clone(), used.clone());
                             l[r1] = Some(c1);
                             l[r2] = Some(c2);
@@ -198,18 +156,39 @@ pub fn correspond(
                             let (count, residual) =
                                 match_predictions(&others, reference, current, &mut l, &mut u, params);
                             let score = (count + 2, seed_residual + residual);
-                            if best
-                                .as_ref()
-                                .is_none_or(|b| score.0 > b.0 || (score.0 == b.0 && score.1 < b.1))
-                            {
-                                best = Some((score.0, score.1, l));
+                            let better = |a: (usize, f64), b: (usize, f64)| a.0 > b.0 || (a.0 == b.0 && a.1 < b.1);
+                            match &best {
+                                Some(b) if b.2 == l => {
+                                    if score.1 < b.1 {
+                                        best = Some((score.0, score.1, l));
+                                    }
+                                }
+                                Some(b) if !better(score, (b.0, b.1)) => {
+                                    if rival.is_none_or(|r| better(score, r)) {
+                                        rival = Some(score);
+                                    }
+                                }
+                                _ => {
+                                    if let Some(b) = &best {
+                                        if rival.is_none_or(|r| better((b.0, b.1), r)) {
+                                            rival = Some((b.0, b.1));
+                                        }
+                                    }
+                                    best = Some((score.0, score.1, l));
+                                }
                             }
                         }
                     }
                 }
             }
-            if let Some((_, _, l)) = best {
-                labels = l;
+            // Two off-plane points fix R_bar with one equation to spare: if a different
+            // labelling explains as many points nearly as well, the frame stays unlabelled
+            // off the plane rather than risk a wrong R_bar.
+            if let Some((count, residual, l)) = best {
+                let ambiguous = rival.is_some_and(|r| r.0 == count && r.1 < 2.0 * residual + 0.5);
+                if !ambiguous {
+                    labels = l;
+                }
             }
         }
         _ => {
