@@ -19,18 +19,21 @@ use image::GrayImage;
 #[inline]
 pub fn bilinear(image: &GrayImage, p: PixelPoint) -> Option<f64> {
     let (w, h) = (image.width() as i64, image.height() as i64);
-    let (u0, v0) = (p.u.floor(), p.v.floor());
-    let (fu, fv) = (p.u - u0, p.v - v0);
-    let (u0, v0) = (u0 as i64, v0 as i64);
-    if u0 < 0 || v0 < 0 || u0 + 1 >= w || v0 + 1 >= h {
+    // `as` truncates toward zero, which is the floor for the non-negative coordinates
+    // kept here (and much cheaper than `floor` without SSE4.1).
+    if !(p.u >= 0.0 && p.v >= 0.0) {
         return None;
     }
+    let (u0, v0) = (p.u as i64, p.v as i64);
+    if u0 + 1 >= w || v0 + 1 >= h {
+        return None;
+    }
+    let (fu, fv) = (p.u - u0 as f64, p.v - v0 as f64);
     let raw = image.as_raw();
-    let g = |u: i64, v: i64| raw[(v * w + u) as usize] as f64;
-    Some(
-        (1.0 - fv) * ((1.0 - fu) * g(u0, v0) + fu * g(u0 + 1, v0))
-            + fv * ((1.0 - fu) * g(u0, v0 + 1) + fu * g(u0 + 1, v0 + 1)),
-    )
+    let k = (v0 * w + u0) as usize;
+    let (g00, g01) = (raw[k] as f64, raw[k + 1] as f64);
+    let (g10, g11) = (raw[k + w as usize] as f64, raw[k + w as usize + 1] as f64);
+    Some((1.0 - fv) * ((1.0 - fu) * g00 + fu * g01) + fv * ((1.0 - fu) * g10 + fu * g11))
 }
 
 /// A step edge located on a profile.
@@ -128,24 +131,24 @@ pub fn locate_edge(
     if !(half >= 1.0) {
         return None;
     }
-    let sample = |t: f64| -> Option<f64> {
-        let x = t / step + mid as f64;
-        if x < 0.0 || x > (n - 1) as f64 {
-            return None;
-        }
-        let i = (x.floor() as usize).min(n - 2);
-        let f = x - i as f64;
-        Some(profile[i] * (1.0 - f) + profile[i + 1] * f)
-    };
-    let count = 2 * (half / step).floor() as usize + 1;
-    let mut window = vec![0.0; count];
+    let count = (2 * (half / step).floor() as usize + 1).min(MAX_WINDOW);
+    let mut storage = [0.0; MAX_WINDOW];
+    let window = &mut storage[..count];
     let mut centre = (peak as f64 - mid as f64) * step;
     let mut contrast = 0.0;
     for _ in 0..4 {
-        for (k, slot) in window.iter_mut().enumerate() {
-            *slot = sample(centre + (k as f64 - (count - 1) as f64 / 2.0) * step)?;
+        // The window's samples sit a whole number of profile steps apart, so they share
+        // one interpolation fraction.
+        let first = centre / step + mid as f64 - ((count - 1) / 2) as f64;
+        if !(first >= 0.0 && first + ((count - 1) as f64) < (n - 1) as f64) {
+            return None;
         }
-        let e = locate_step(&window, step, min_contrast)?;
+        let base = first as usize;
+        let f = first - base as f64;
+        for (k, slot) in window.iter_mut().enumerate() {
+            *slot = profile[base + k] * (1.0 - f) + profile[base + k + 1] * f;
+        }
+        let e = locate_step(window, step, min_contrast)?;
         if e.contrast.signum() != sign {
             return None;
         }
@@ -160,6 +163,9 @@ pub fn locate_edge(
         contrast,
     })
 }
+
+/// Most samples in a [`locate_edge`] window (an odd number).
+const MAX_WINDOW: usize = 63;
 
 /// A line `n . x = c` with unit normal `n`, in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -278,6 +284,43 @@ mod tests {
         }
         let flat = vec![100.0; 17];
         assert!(locate_step(&flat, step, 10.0).is_none());
+    }
+
+    /// A blurred band profile: edges at `a` (rising) and `b` (falling), Gaussian blur `sigma`.
+    fn band(t: f64, a: f64, b: f64, sigma: f64) -> f64 {
+        let phi = |x: f64| 0.5 * (1.0 + erf(x / (sigma * std::f64::consts::SQRT_2)));
+        40.0 + 160.0 * (phi(t - a) - phi(t - b))
+    }
+
+    fn erf(x: f64) -> f64 {
+        // Abramowitz-Stegun 7.1.26 (|error| < 1.5e-7).
+        let t = 1.0 / (1.0 + 0.327_591_1 * x.abs());
+        let y = 1.0
+            - (((((1.061_405_429 * t - 1.453_152_027) * t) + 1.421_413_741) * t - 0.284_496_736) * t + 0.254_829_592)
+                * t
+                * (-x * x).exp();
+        y.copysign(x)
+    }
+
+    #[test]
+    fn edge_locator_is_unbiased_next_to_a_close_edge() {
+        // A 3.2 px band (a fixed 3 px window would take in the far edge, a bias of tenths
+        // of a pixel): the far edge's blur tail leaves under 0.02 px; an 8 px band, nothing.
+        let step = 0.5;
+        for (width, tolerance) in [(3.2, 0.02), (8.0, 0.002)] {
+            for a in [-0.3, 0.0, 0.21, 0.45] {
+                let profile: Vec<f64> = (-20..=20).map(|i| band(i as f64 * step, a, a + width, 0.7)).collect();
+                let e = locate_edge(&profile, step, 1.0, 3.0, 10.0).unwrap();
+                assert!(
+                    (e.offset - a).abs() < tolerance,
+                    "edge at {a}, band {width}: found {}",
+                    e.offset
+                );
+                assert!(e.contrast > 0.0);
+            }
+        }
+        // No edge: nothing.
+        assert!(locate_edge(&[100.0; 41], step, 1.0, 3.0, 10.0).is_none());
     }
 
     #[test]

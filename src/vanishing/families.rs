@@ -184,11 +184,22 @@ fn fit_point(
     initial: Vec3,
     conditioning: &Conditioning,
 ) -> Option<(VanishingPoint, f64)> {
+    fit_point_with(prepared, members, initial, conditioning, 12)
+}
+
+/// [`fit_point`] with at most `iterations` Gauss-Newton steps.
+fn fit_point_with(
+    prepared: &[Prepared],
+    members: &[usize],
+    initial: Vec3,
+    conditioning: &Conditioning,
+    iterations: usize,
+) -> Option<(VanishingPoint, f64)> {
     let unapply = |v: &Vec3| conditioning.unapply(v);
     let mut v = initial.normalize();
     let mut info = Matrix2::zeros();
     let mut chi2 = 0.0;
-    for _ in 0..12 {
+    for _ in 0..iterations {
         // Tangent basis at v.
         let helper = if v[0].abs() < 0.9 { Vec3::x() } else { Vec3::y() };
         let e1 = v.cross(&helper).normalize();
@@ -260,10 +271,10 @@ fn robust_refit(
             .residual(vp)
             .map_or(f64::INFINITY, |(phi, var)| phi * phi / var)
     };
-    // Longest members first; at most 24 of them propose (276 pairs).
+    // Longest members first; at most 16 of them propose (120 pairs).
     let mut order = members.to_vec();
     order.sort_by(|&a, &b| prepared[b].len.total_cmp(&prepared[a].len));
-    order.truncate(24);
+    order.truncate(16);
     let mut best: Option<(f64, Vec<usize>, VanishingPoint, f64)> = None;
     for (x, &i) in order.iter().enumerate() {
         for &j in &order[x + 1..] {
@@ -277,7 +288,8 @@ fn robust_refit(
             if near.len() < params.min_family_segments {
                 continue;
             }
-            let Some((p, _)) = fit_point(prepared, &near, v, conditioning) else {
+            // A proposal is only scored: a few steps place it well enough.
+            let Some((p, _)) = fit_point_with(prepared, &near, v, conditioning, 3) else {
                 continue;
             };
             let pv = conditioning.unapply(&p.direction);

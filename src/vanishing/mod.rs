@@ -85,6 +85,9 @@ pub struct Params {
     pub max_defect: f64,
     /// Tracking: search for each segment this far from its predicted line, px.
     pub track_search: f64,
+    /// Tracking: most profiles per segment (many segments share a vanishing point, so
+    /// fewer per segment cost little accuracy and much time).
+    pub track_profiles: usize,
     /// Tracking: a family is followed while at least this fraction of its segments is found.
     pub track_keep: f64,
 }
@@ -96,7 +99,7 @@ impl Default for Params {
             min_segment_length: 15.0,
             profile_half_width: 3.0,
             profile_spacing: 1.5,
-            max_profiles: 40,
+            max_profiles: 24,
             min_profiles: 6,
             end_margin: 3.0,
             min_edge_contrast: 12.0,
@@ -114,7 +117,8 @@ impl Default for Params {
             match_tolerance: 0.1,
             mode_agreement: 1.0,
             max_defect: 0.05,
-            track_search: 6.0,
+            track_search: 4.0,
+            track_profiles: 8,
             track_keep: 0.5,
         }
     }

@@ -9,14 +9,16 @@
 //! the same long edges as LSD in a fraction of its time, and EDLines sits between them;
 //! FLD is therefore the default and the others stay selectable ([`crate::bridge::lines::LineDetector`]).
 //!
-//! **Re-measurement.** Across the segment, profiles of half-width `w` are sampled every
-//! `spacing` px along it; on each, [`crate::edge::locate_step`] puts the edge at the area
-//! under the normalized step (no bias for a symmetric blur). A robust total-least-squares
-//! line through the edge points is the segment's line. Its uncertainty follows from the
-//! residuals: for `k` points with RMS `sigma` spread along the line with second moment
-//! `S_tt`, the offset at the centroid has variance `sigma^2 / k` and the angle
-//! `sigma^2 / S_tt`, uncorrelated. Profiles whose step has the other polarity, or none,
-//! are dropped (a segment ends, or crosses another edge).
+//! **Re-measurement.** Across the segment, long profiles are sampled every `spacing` px
+//! along it; on each, [`crate::edge::locate_edge`] finds the edge (within `search` px of
+//! the line when tracking) and puts it at the area under the normalized step, in a window
+//! centred on the edge and narrower than the gap to the next edge (thin bands of a far
+//! stripe pattern would otherwise bias it). A robust total-least-squares line through the
+//! edge points is the segment's line. Its uncertainty follows from the residuals: for `k`
+//! points with RMS `sigma` spread along the line with second moment `S_tt`, the offset at
+//! the centroid has variance `sigma^2 / k` and the angle `sigma^2 / S_tt`, uncorrelated.
+//! Profiles whose step has the other polarity, or none, are dropped (a segment ends, or
+//! crosses another edge).
 
 use super::{Params, VanishingError};
 use crate::bridge::lines;
@@ -71,14 +73,27 @@ pub fn detect(image: &GrayImage, params: &Params) -> Result<Vec<Segment>, Vanish
 /// `search` px of the line (`0` when the line is already within the profile), then located
 /// by the area under the step. `None` if too few profiles find a straight edge.
 pub fn measure(image: &GrayImage, a: PixelPoint, b: PixelPoint, search: f64, params: &Params) -> Option<Segment> {
-    // Thin bands (a far stripe pattern) put the next edge inside the profile: try again
-    // with half the width.
-    measure_with(image, a, b, search, params.profile_half_width, params).or_else(|| {
-        let narrow = 0.5 * params.profile_half_width;
-        (narrow >= 1.0)
-            .then(|| measure_with(image, a, b, search, narrow, params))
-            .flatten()
-    })
+    measure_with(
+        image,
+        a,
+        b,
+        search,
+        params.profile_half_width,
+        params.max_profiles,
+        params,
+    )
+}
+
+/// [`measure`] with at most `max_profiles` profiles (tracking uses fewer).
+pub fn measure_profiles(
+    image: &GrayImage,
+    a: PixelPoint,
+    b: PixelPoint,
+    search: f64,
+    max_profiles: usize,
+    params: &Params,
+) -> Option<Segment> {
+    measure_with(image, a, b, search, params.profile_half_width, max_profiles, params)
 }
 
 fn measure_with(
@@ -87,6 +102,7 @@ fn measure_with(
     b: PixelPoint,
     search: f64,
     w: f64,
+    max_profiles: usize,
     params: &Params,
 ) -> Option<Segment> {
     let (du, dv) = (b.u - a.u, b.v - a.v);
@@ -102,7 +118,7 @@ fn measure_with(
     // Keep clear of the ends, where the edge meets another one.
     let margin = params.end_margin.min(0.25 * len);
     let usable = len - 2.0 * margin;
-    let count = ((usable / params.profile_spacing) as usize + 1).clamp(4, params.max_profiles);
+    let count = ((usable / params.profile_spacing) as usize + 1).clamp(4, max_profiles.max(4));
     let mut wide = vec![0.0; (2 * reach + 1) as usize];
     let mut points = Vec::with_capacity(count);
     let mut contrasts = Vec::with_capacity(count);

@@ -152,11 +152,12 @@ impl Estimator {
                 .segments
                 .iter()
                 .filter_map(|seg| {
-                    segments::measure(
+                    segments::measure_profiles(
                         image,
                         moved(seg.a),
                         moved(seg.b),
                         self.params.track_search,
+                        self.params.track_profiles,
                         &self.params,
                     )
                 })
