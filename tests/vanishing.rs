@@ -314,6 +314,30 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
             draw(&image, &result.families, &format!("{dir}/view{i}_current.png"));
         }
         if std::env::var("AVS_DEBUG_FAMILY").is_ok() {
+            for (k, f) in result.families.iter().enumerate() {
+                let v = s.unapply(&f.vanishing.direction);
+                let (t, e) = nearest(&v, &true_vps);
+                println!("current family {k}: nearest truth {t} err {e:.3} deg, sigma {:.4} deg, {} segments, support {:.0}, rms {:.2}", f.vanishing.sigma().to_degrees(), f.segments.len(), f.support, f.rms_normalized);
+                let vp = true_vps[t];
+                let res: Vec<String> = f
+                    .segments
+                    .iter()
+                    .map(|seg| {
+                        let d = (vp[0] - vp[2] * seg.centroid.u, vp[1] - vp[2] * seg.centroid.v);
+                        let tt = seg.line.direction();
+                        let cross = tt.0 * d.1 - tt.1 * d.0;
+                        let dot = tt.0 * d.0 + tt.1 * d.1;
+                        format!(
+                            "{:.3}@({:.0},{:.0})L{:.0}",
+                            (cross * dot.signum()).atan2(dot.abs()).to_degrees(),
+                            seg.centroid.u,
+                            seg.centroid.v,
+                            seg.length()
+                        )
+                    })
+                    .collect();
+                println!("   {}", res.join(" "));
+            }
             for (k, f) in reference.families.iter().enumerate() {
                 let (t, e) = nearest(&s.unapply(&f.family.vanishing.direction), &desired_true);
                 let vp = desired_true[t];
@@ -403,10 +427,8 @@ fn rotation_surrogate_over_random_poses_noise_free() {
         },
     );
     r.print("noise-free");
-    assert!(percentile(&mut r.vp_errors, 0.5) <= 0.02, "vanishing-point median");
-    assert!(percentile(&mut r.theta[1], 0.5) <= 0.07, "mode (b) theta median");
-    assert!(percentile(&mut r.theta[0], 0.5) <= 0.09, "mode (a) theta median");
-    assert!(r.success(1) >= 0.45 && r.success(0) >= 0.4, "success rates");
+    r.assert_targets(0.05, 0.05, 0.2);
+    assert!(r.success(1) >= 0.85 && r.success(0) >= 0.85, "success rates");
 }
 
 #[test]

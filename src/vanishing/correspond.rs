@@ -12,6 +12,10 @@
 //! * **Continuity** is the tracker's business ([`super::Estimator`]): a tracked family
 //!   keeps its label, and labels are only searched again when tracking fails.
 //!
+//! A seed needs one pair known to `strong_sigma`: two poorly determined pairs pass each
+//! other's one spare equation too easily. Only points known to `max_pair_sigma` take part: a poorly determined point matches
+//! almost anything within its wide tolerance, which is no evidence for a label.
+//!
 //! Tolerances: two points match within `match_tolerance + 5 sqrt(sigma_1^2 + sigma_2^2)`.
 //! A seed must fit its own two pairs within that, and the final `R_bar` every labelled pair.
 
@@ -41,10 +45,14 @@ fn match_predictions(
     params: &Params,
 ) -> (usize, f64) {
     let mut candidates: Vec<(f64, usize, usize)> = Vec::new();
+    let limit = params.max_pair_sigma.to_radians();
     for &(r, p) in predictions {
         let sr = reference.families[r].family.vanishing.sigma();
+        if !(sr <= limit) {
+            continue;
+        }
         for (c, f) in current.iter().enumerate() {
-            if used[c] {
+            if used[c] || !(f.vanishing.sigma() <= limit) {
                 continue;
             }
             let angle = sphere_angle(&p, &f.vanishing.direction);
@@ -89,10 +97,14 @@ pub fn correspond(
             // Current points on the current vanishing line are in-plane families the
             // reference lacks: not candidates for off-plane ones.
             let l_now = g.try_inverse().map(|gi| (gi.transpose() * l_star).normalize());
-            let off_ref: Vec<usize> = (0..n_ref).filter(|&r| !reference.families[r].in_plane).collect();
+            let limit = params.max_pair_sigma.to_radians();
+            let off_ref: Vec<usize> = (0..n_ref)
+                .filter(|&r| !reference.families[r].in_plane && reference.families[r].family.vanishing.sigma() <= limit)
+                .collect();
             let off_cur: Vec<usize> = (0..current.len())
                 .filter(|&c| {
                     !used[c]
+                        && current[c].vanishing.sigma() <= limit
                         && l_now.is_none_or(|l| {
                             l.dot(&current[c].vanishing.direction).abs().asin()
                                 > params.in_plane_tolerance.to_radians() + 3.0 * current[c].vanishing.sigma()
@@ -109,6 +121,10 @@ pub fn correspond(
                                 continue;
                             }
                             let seed = [pair(reference, current, r1, c1), pair(reference, current, r2, c2)];
+                            // Two weak pairs check each other too little: one must be strong.
+                            if !seed.iter().any(|p| p.sigma <= params.strong_sigma.to_radians()) {
+                                continue;
+                            }
                             let Ok((gi, homography)) = plane_solution(g, &l_star, &seed) else {
                                 continue;
                             };
@@ -369,6 +385,12 @@ pub fn estimate(
     if !(worst <= 1.0) {
         return Err(VanishingError::Inconsistent(format!(
             "a labelled vanishing point is {worst:.1} tolerances off R_bar"
+        )));
+    }
+    // The same pairs formed by the paper's way must also be a rotation.
+    if let (Some(rotation::RotationError::NotARotation(defect)), Some(_)) = (&paper_error, &plane_ok) {
+        return Err(VanishingError::Inconsistent(format!(
+            "mode (b) is a rotation but mode (a) on the same pairs is not (defect {defect:.3})"
         )));
     }
     if let (Some(a), Some(b)) = (&paper_ok, &plane_ok) {

@@ -472,10 +472,22 @@ pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params)
             if m.len() < params.min_family_segments || support < params.min_family_support {
                 continue;
             }
-            if let Some((p, rms)) = fit_point(&prepared, &m, families[j].1.direction, conditioning) {
-                if p.sigma() <= params.max_vanishing_sigma.to_radians() {
-                    next.push((m, p, rms));
+            let Some(mut fit) = fit_point(&prepared, &m, families[j].1.direction, conditioning) else {
+                continue;
+            };
+            let mut m = m;
+            if fit.1 > CONTAMINATED_RMS {
+                if let Some((subset, p, rms)) = robust_refit(&prepared, &m, conditioning, params) {
+                    m = subset;
+                    fit = (p, rms);
                 }
+            }
+            let support: f64 = m.iter().map(|&k| prepared[k].len).sum();
+            if m.len() >= params.min_family_segments
+                && support >= params.min_family_support
+                && fit.0.sigma() <= params.max_vanishing_sigma.to_radians()
+            {
+                next.push((m, fit.0, fit.1));
             }
         }
         families = next;

@@ -77,7 +77,12 @@ pub struct Params {
     pub seed: u64,
     /// A desired vanishing point this close to the target's vanishing line is in-plane, degrees.
     pub in_plane_tolerance: f64,
-    /// Two vanishing points this close (plus four combined sigmas) can match, degrees.
+    /// A mode (b) labelling seed needs one pair at least this certain (combined standard
+    /// deviation, degrees).
+    pub strong_sigma: f64,
+    /// Vanishing points less certain than this (standard deviation, degrees) are not labelled.
+    pub max_pair_sigma: f64,
+    /// Two vanishing points this close (plus five combined sigmas) can match, degrees.
     pub match_tolerance: f64,
     /// Modes (a) and (b), when both are formed, must agree to this, degrees.
     pub mode_agreement: f64,
@@ -114,6 +119,8 @@ impl Default for Params {
             max_families: 8,
             seed: 7,
             in_plane_tolerance: 0.5,
+            strong_sigma: 0.25,
+            max_pair_sigma: 1.0,
             match_tolerance: 0.1,
             mode_agreement: 1.0,
             max_defect: 0.05,
