@@ -21,13 +21,10 @@ pub fn bilinear(image: &GrayImage, p: PixelPoint) -> Option<f64> {
     let (w, h) = (image.width() as i64, image.height() as i64);
     // `as` truncates toward zero, which is the floor for the non-negative coordinates
     // kept here (and much cheaper than `floor` without SSE4.1).
-    if !(p.u >= 0.0 && p.v >= 0.0) {
+    if !(p.u >= 0.0 && p.v >= 0.0 && p.u < (w - 1) as f64 && p.v < (h - 1) as f64) {
         return None;
     }
     let (u0, v0) = (p.u as i64, p.v as i64);
-    if u0 + 1 >= w || v0 + 1 >= h {
-        return None;
-    }
     let (fu, fv) = (p.u - u0 as f64, p.v - v0 as f64);
     let raw = image.as_raw();
     let k = (v0 * w + u0) as usize;

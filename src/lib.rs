@@ -10,7 +10,8 @@
 //!    -> control     adaptive law (37)-(40), baselines        (camera twist)
 //! ```
 //!
-//! Implemented so far: [`target`]. On the side: [`geometry`] (shared math), [`sim`] (true camera, world, oracle, renderer:
+//! Implemented so far: [`target`], [`vanishing`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
+//! straight edges), [`sim`] (true camera, world, oracle, renderer:
 //! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
 //! [`bridge`] (OpenCV, kept at the edge).
 

@@ -190,7 +190,16 @@ impl Report {
 fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let mut report = Report::default();
-    let params = Params::default();
+    // `AVS_LINE_DETECTOR=lsd|fld|ed-lines` compares the detectors (BENCHMARKS.md).
+    let detector = match std::env::var("AVS_LINE_DETECTOR").as_deref() {
+        Ok("lsd") => avs::vanishing::LineDetector::Lsd,
+        Ok("ed-lines") => avs::vanishing::LineDetector::EdLines,
+        _ => avs::vanishing::LineDetector::Fld,
+    };
+    let params = Params {
+        detector,
+        ..Params::default()
+    };
     for i in 0..n {
         let world = alcove(seed * 1000 + i as u64);
         let camera = random_camera(&mut rng);
@@ -407,7 +416,12 @@ impl Report {
             );
             assert!(median <= theta_median, "mode {m}: theta median {median}");
             assert!(p95 <= theta_p95, "mode {m}: theta p95 {p95}");
-            assert!(max <= 1.0, "mode {m}: an accepted R_bar off by {max} deg");
+            assert!(max <= 1.0, "mode {m}: an accepted theta_bar off by {max} deg");
+            let worst_rotation = percentile(&mut self.rotation[m], 1.0);
+            assert!(
+                worst_rotation <= 1.0,
+                "mode {m}: an accepted R_bar off by {worst_rotation} deg"
+            );
             assert_eq!(self.sign_wrong[m], 0, "mode {m}: u_bar sign wrong");
         }
     }
@@ -543,8 +557,9 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
     }
 }
 
-/// A 60-frame approach from a random pose to the desired one: after the first frame every
-/// frame is tracked, the labels never change and `theta_bar` stays within 0.1 degree.
+/// A 60-frame approach from a random pose to the desired one: most frames after the first
+/// are tracked, the labels never change (through the re-detections too) and `theta_bar`
+/// stays within 0.1 degree.
 #[test]
 fn tracking_follows_the_families_along_an_approach() {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(31);
@@ -592,7 +607,9 @@ fn tracking_follows_the_families_along_an_approach() {
         labels = Some(pairs);
     }
     println!("tracking: {tracked}/59 frames tracked, worst theta error {worst:.4} deg");
-    assert_eq!(tracked, 59, "every frame after the first tracked");
+    // A family that has lost half its segments since it was detected (they leave the
+    // image as the camera approaches) sends a frame back to detection, by design.
+    assert!(tracked >= 50, "only {tracked} of 59 frames tracked");
     assert!(worst <= 0.1, "worst theta error {worst} deg");
 }
 
@@ -601,21 +618,37 @@ fn bad_frames_give_errors_not_panics() {
     let world = alcove(3);
     let camera = TrueCamera::new(640, 480, [800.0, 0.0, 790.0, 320.0, 240.0]);
     let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
+    let model = model();
+    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+        .unwrap()
+        .points;
     let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, None, &params).unwrap(), params);
+    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
+    let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.2), Vec3::new(0.02, -0.01, 0.05))
+        * world.desired_from_world;
+    let good = render(&world, &camera, &pose, &RenderParams::default(), 1);
+    let p = target::detect(&good, &model, &target::Params::default(), None)
+        .unwrap()
+        .points;
     for image in [
         image::GrayImage::new(8, 8),
         image::GrayImage::new(320, 240),
         image::GrayImage::from_pixel(640, 480, image::Luma([128])),
     ] {
-        let result = estimator.process(&image, None);
-        assert!(result.estimate.is_err());
+        // A good frame first, so that the bad one meets a tracking state.
+        let first = estimator.process(&good, Some(&p));
+        assert!(first.estimate.is_ok(), "{:?}", first.estimate);
+        let result = estimator.process(&image, Some(&p));
+        assert!(result.estimate.is_err(), "a bad frame gave R_bar");
         assert!(result.status.iter().all(|s| *s == FamilyStatus::Lost));
+        // And the state after it is not a stale track.
+        let next = estimator.process(&good, Some(&p));
+        assert!(!next.tracked && next.estimate.is_ok(), "{:?}", next.estimate);
     }
 }
 
-/// Debug overlay: each family's segments in its own gray pattern (family k drawn with
-/// dashes of period k + 2) on a dimmed image.
+/// Debug overlay (`AVS_DEBUG_DIR`): each family's segments in its own colour on the
+/// dimmed image.
 fn draw(image: &image::GrayImage, families: &[avs::vanishing::Family], path: &str) {
     let mut out = image::RgbImage::new(image.width(), image.height());
     for (x, y, p) in image.enumerate_pixels() {

@@ -50,7 +50,8 @@ pub fn detect_segments(image: &GrayImage, detector: LineDetector, min_length: f6
             lsd.detect(&src, &mut lines, &mut none, &mut n1, &mut n2).cv("LSD")?;
         }
         LineDetector::Fld => {
-            // Length threshold, merge distance 1.414 px, Canny 50/50 with aperture 3, no merge.
+            // Length threshold, distance threshold 1.414 px (how far a pixel may be from the line
+            // through its run), Canny 50/50 with aperture 3, no merge.
             let mut fld = ximgproc::create_fast_line_detector(
                 min_length.max(1.0) as i32,
                 std::f32::consts::SQRT_2,

@@ -135,6 +135,12 @@ pub fn correspond(
                                 continue;
                             };
                             let (mut l, mut u) = (labels.clone(), used.clone());
+                            // The other off-plane points may only take off-plane current ones.
+                            for (c, flag) in u.iter_mut().enumerate() {
+                                if !off_cur.contains(&c) {
+                                    *flag = true;
+                                }
+                            }
                             l[r1] = Some(c1);
                             l[r2] = Some(c2);
                             u[c1] = true;
@@ -391,6 +397,13 @@ pub fn estimate(
     if let (Some(rotation::RotationError::NotARotation(defect)), Some(_)) = (&paper_error, &plane_ok) {
         return Err(VanishingError::Inconsistent(format!(
             "mode (b) is a rotation but mode (a) on the same pairs is not (defect {defect:.3})"
+        )));
+    }
+    if let (Some(e @ (rotation::RotationError::NotARotation(_) | rotation::RotationError::NotPhysical)), Some(_)) =
+        (&plane_error, &paper_ok)
+    {
+        return Err(VanishingError::Inconsistent(format!(
+            "mode (a) is a rotation but mode (b) on the same pairs is not ({e})"
         )));
     }
     if let (Some(a), Some(b)) = (&paper_ok, &plane_ok) {

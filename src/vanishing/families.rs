@@ -254,11 +254,13 @@ fn fit_point_with(
 }
 
 /// A family fit with a larger RMS normalized residual than this is re-fitted robustly.
-const CONTAMINATED_RMS: f64 = 2.5;
+pub(crate) const CONTAMINATED_RMS: f64 = 2.5;
 
-/// MSAC within a family: every pair of members proposes a point; the members that fit it
-/// (squared normalized residual at most `membership_chi2`) are fitted; the fit with the
-/// least truncated cost `sum len min(r^2, membership_chi2)` over all members wins.
+/// MSAC within a family: every pair of the longest members proposes a point; the members
+/// that fit it loosely (squared normalized residual at most `16 membership_chi2`, since
+/// a point from two segments is itself uncertain) are fitted; the fit with the least
+/// truncated cost `sum len min(r^2, membership_chi2)` over all members wins, and its
+/// members are those within `membership_chi2`.
 fn robust_refit(
     prepared: &[Prepared],
     members: &[usize],
@@ -431,8 +433,8 @@ pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params)
     }
     // Final membership, all families at once: each segment goes to the family whose
     // point it fits best in the normalized residual (the point's own uncertainty
-    // included), if it fits it at all, and to none if a second family fits it almost as
-    // well.
+    // included), if it fits it at all, and to none unless it fits that family ten times
+    // better (in chi-square) than any other.
     for _ in 0..2 {
         let mut members: Vec<Vec<usize>> = vec![Vec::new(); families.len()];
         let points: Vec<Vec3> = families.iter().map(|f| conditioning.unapply(&f.1.direction)).collect();
@@ -571,10 +573,13 @@ mod tests {
     #[test]
     fn pieces_of_one_edge_are_not_a_family() {
         let s = Conditioning::for_image(640, 480);
+        // Pieces of one edge, each off it by a few hundredths of a pixel (measurement
+        // noise): their meets exist but fix nothing along the edge.
         let segs: Vec<Segment> = (0..5)
             .map(|k| {
                 let u = 50.0 + 100.0 * k as f64;
-                segment((u, 200.0 + 0.1 * u), (u + 80.0, 200.0 + 0.1 * (u + 80.0)))
+                let d = [0.03, -0.02, 0.04, -0.03, 0.01][k];
+                segment((u, 200.0 + 0.1 * u + d), (u + 80.0, 200.0 + 0.1 * (u + 80.0) - d))
             })
             .collect();
         assert!(group(&segs, &s, &Params::default()).is_empty());

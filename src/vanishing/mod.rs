@@ -59,7 +59,8 @@ pub struct Params {
     /// the vanishing point, px.
     pub inlier_distance: f64,
     /// Final membership: a segment belongs to the family it fits best if its squared
-    /// normalized residual is at most this (times the family's reduced chi-square).
+    /// normalized residual is at most this (times the family's reduced chi-square,
+    /// clamped to `[1, 4]`).
     pub membership_chi2: f64,
     /// Most RANSAC hypotheses per family.
     pub ransac_iterations: usize,
@@ -75,7 +76,9 @@ pub struct Params {
     pub max_families: usize,
     /// Seed of the RANSAC draws (results are reproducible).
     pub seed: u64,
-    /// A desired vanishing point this close to the target's vanishing line is in-plane, degrees.
+    /// A desired vanishing point this close to the target's vanishing line is in-plane,
+    /// degrees. (All angle tolerances are angles between unit vectors in conditioned
+    /// pixel coordinates, not 3D angles, which would need the intrinsics.)
     pub in_plane_tolerance: f64,
     /// A mode (b) labelling seed needs one pair at least this certain (combined standard
     /// deviation, degrees).

@@ -65,7 +65,8 @@ pub struct Pair {
 }
 
 impl Pair {
-    /// A pair with isotropic uncertainty `sigma` in each image (tests, synthetic data).
+    /// A pair with isotropic uncertainty, `sigma / sqrt(2)` in each image so that the
+    /// pair's combined standard deviation is `sigma` (tests, synthetic data).
     pub fn isotropic(desired: Vec3, current: Vec3, sigma: f64) -> Pair {
         let (d, c) = (desired.normalize(), current.normalize());
         let tangent = |v: &Vec3| (Mat3::identity() - v * v.transpose()) * (sigma * sigma / 2.0);
@@ -442,8 +443,11 @@ mod tests {
         assert!((est.u_bar - v.normalize()).norm() < 1e-6);
     }
 
+    /// A general matrix (eigenvalues 1.3, 0.9, 1) is rejected. (A unipotent shear `I + N`
+    /// has all moduli one and passes this test; it has no complex pair, so the projection
+    /// leaves it and `theta_bar` is zero: harmless for `theta_bar u_bar`.)
     #[test]
-    fn a_shear_is_not_a_rotation() {
+    fn a_non_rotation_is_rejected() {
         let s = Conditioning::for_image(640, 480);
         let g = Mat3::new(1.3, 0.2, 0.0, 0.0, 0.9, 0.1, 0.0, 0.0, 1.0);
         assert!(matches!(

@@ -4,10 +4,13 @@
 //! **Which detector.** OpenCV's detectors place a segment to about 0.1-0.3 px and split
 //! it where the gradient is weak; none is accurate enough for vanishing points to 0.05 deg
 //! on its own, so every segment is re-measured here and the detector only has to *find*
-//! them. Then speed decides. On the 640x480 frames of the benchmarks (`cargo bench --bench
-//! vanishing`, figures in BENCHMARKS.md) FLD (Canny edges split into straight runs) finds
-//! the same long edges as LSD in a fraction of its time, and EDLines sits between them;
-//! FLD is therefore the default and the others stay selectable ([`crate::bridge::lines::LineDetector`]).
+//! them. Measured (BENCHMARKS.md, 200 random views each, `AVS_LINE_DETECTOR=...` on the
+//! vanishing tests; criterion at 640x480): after re-measurement the three give the same
+//! accuracy (vanishing-point median 0.007 deg noise-free, 0.034-0.036 deg with noise), and
+//! FLD (Canny edges split into straight runs, 2.7 ms) and EDLines (2.6 ms) are five times
+//! faster than LSD (13.4 ms, more than the whole stage's 10 ms budget). With noise FLD
+//! leaves fewer frames without `R_bar` than EDLines (25 against 33 of 200), so FLD is the
+//! default; the others stay selectable ([`crate::bridge::lines::LineDetector`]).
 //!
 //! **Re-measurement.** Across the segment, long profiles are sampled every `spacing` px
 //! along it; on each, [`crate::edge::locate_edge`] finds the edge (within `search` px of
@@ -173,7 +176,8 @@ fn measure_with(
     let s_tt: f64 = kept.iter().map(|p| ((p.0 - cx) * lu + (p.1 - cy) * lv).powi(2)).sum();
     // A floor on sigma: 8-bit quantization alone leaves about 0.01 px.
     let sigma2 = fit.rms.max(0.01).powi(2);
-    let centroid = PixelPoint::new(cx, cy);
+    // On the line (the kept set here and the fit's may differ by a point or two).
+    let centroid = line.project(PixelPoint::new(cx, cy));
     let mean_contrast = contrasts.iter().sum::<f64>() / contrasts.len() as f64;
     // The normal of `line` may point either way; sign the contrast along it.
     let contrast = mean_contrast * (line.n.0 * nu + line.n.1 * nv).signum();

@@ -5,8 +5,11 @@
 //! lines on the target plane, close for the rest at servoing speeds), then measured again
 //! by searching its profiles within `track_search` px ([`super::segments::measure`]). A
 //! family that keeps at least `track_keep` of its segments keeps its label and gets its
-//! vanishing point refitted; otherwise, or if the result is not a conjugate rotation, the
-//! frame is processed from scratch.
+//! vanishing point refitted, provided it still meets the labelling's standards (its
+//! uncertainty at most `max_pair_sigma`, its fit consistent with its segments); otherwise,
+//! or if `R_bar` cannot be formed from the tracked families, the frame is processed from
+//! scratch. `track_keep` counts against the family's size when it was last detected, so a
+//! family cannot thin out frame by frame.
 
 use super::correspond::{correspond, estimate};
 use super::families::{self, Family};
@@ -19,8 +22,8 @@ use image::GrayImage;
 /// Labelled families of the last frame.
 #[derive(Debug, Clone)]
 struct Tracked {
-    /// `(reference label, family)`.
-    families: Vec<(usize, Family)>,
+    /// `(reference label, family, its segment count when it was last detected)`.
+    families: Vec<(usize, Family, usize)>,
     /// Target homography desired -> that frame, pixels.
     g_n: Option<Mat3>,
 }
@@ -91,6 +94,7 @@ impl Estimator {
         labels: Vec<Option<usize>>,
         g_px: Option<&Mat3>,
         tracked: bool,
+        detected_sizes: Option<Vec<usize>>,
     ) -> FrameResult {
         let g_c = self.conditioned(g_px);
         let result = estimate(&self.reference, &found, &labels, g_c.as_ref(), &self.params);
@@ -105,7 +109,12 @@ impl Estimator {
             families: labels
                 .iter()
                 .enumerate()
-                .filter_map(|(r, c)| c.map(|c| (r, found[c].clone())))
+                .filter_map(|(r, c)| {
+                    let c = (*c)?;
+                    // Sizes are those at detection, so a family cannot thin out frame by frame.
+                    let size = detected_sizes.as_ref().map_or(found[c].segments.len(), |d| d[c]);
+                    Some((r, found[c].clone(), size))
+                })
                 .collect(),
             g_n: g_px.copied(),
         });
@@ -133,7 +142,7 @@ impl Estimator {
         };
         let g_c = self.conditioned(g_px);
         let labels = correspond(&self.reference, &found, g_c.as_ref(), &self.params);
-        self.finish(found, labels, g_px, false)
+        self.finish(found, labels, g_px, false, None)
     }
 
     fn track(&mut self, image: &GrayImage, g_px: Option<&Mat3>) -> Option<FrameResult> {
@@ -147,7 +156,8 @@ impl Estimator {
         let s = self.reference.conditioning;
         let mut found = Vec::with_capacity(last.families.len());
         let mut labels = vec![None; self.reference.families.len()];
-        for (label, family) in &last.families {
+        let mut sizes = Vec::with_capacity(last.families.len());
+        for (label, family, detected) in &last.families {
             let segs: Vec<Segment> = family
                 .segments
                 .iter()
@@ -162,19 +172,24 @@ impl Estimator {
                     )
                 })
                 .collect();
-            let needed = ((family.segments.len() as f64 * self.params.track_keep).ceil() as usize)
-                .max(self.params.min_family_segments);
+            let needed =
+                ((*detected as f64 * self.params.track_keep).ceil() as usize).max(self.params.min_family_segments);
             if segs.len() < needed {
                 return None;
             }
             let fitted = families::fit_family(segs, Some(family.vanishing.direction), &s)?;
-            if !(fitted.vanishing.sigma() <= self.params.max_vanishing_sigma.to_radians()) {
+            // The labelling's own standards: a family this uncertain, or fitting its
+            // segments this badly, would not have been labelled.
+            if !(fitted.vanishing.sigma() <= self.params.max_pair_sigma.to_radians())
+                || !(fitted.rms_normalized <= families::CONTAMINATED_RMS)
+            {
                 return None;
             }
             labels[*label] = Some(found.len());
             found.push(fitted);
+            sizes.push(*detected);
         }
-        let result = self.finish(found, labels, g_px, true);
+        let result = self.finish(found, labels, g_px, true, Some(sizes));
         result.estimate.is_ok().then_some(result)
     }
 }
