@@ -168,12 +168,13 @@ impl Report {
         );
         for (m, name) in ["mode (a) paper", "mode (b) plane"].iter().enumerate() {
             println!(
-                "  {name}: theta error median {:.4} deg, p95 {:.4} deg, max {:.4}; R error median {:.4} deg, p95 {:.4}; u sign wrong {}/{}; failures {}",
+                "  {name}: theta error median {:.4} deg, p95 {:.4} deg, max {:.4}; R error median {:.4} deg, p95 {:.4}, max {:.4}; u sign wrong {}/{}; failures {}",
                 percentile(&mut self.theta[m], 0.5),
                 percentile(&mut self.theta[m], 0.95),
                 percentile(&mut self.theta[m], 1.0),
                 percentile(&mut self.rotation[m], 0.5),
                 percentile(&mut self.rotation[m], 0.95),
+                percentile(&mut self.rotation[m], 1.0),
                 self.sign_wrong[m],
                 self.sign_checked[m],
                 self.failures[m]
