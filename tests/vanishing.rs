@@ -19,11 +19,16 @@ const RADIUS: f64 = 0.02;
 const IN_VIEW: f64 = 300.0;
 
 fn alcove(seed: u64) -> World {
+    world(Layout::Alcove, seed, 0.5)
+}
+
+/// A world of the layout with clutter 0.3 and the marked disk target.
+fn world(layout: Layout, seed: u64, variation: f64) -> World {
     World::build(
         &WorldSpec {
-            layout: Layout::Alcove,
+            layout,
             clutter: 0.3,
-            variation: 0.5,
+            variation,
             seed,
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
@@ -461,26 +466,7 @@ fn rotation_surrogate_over_random_poses_with_noise_and_blur() {
 
 /// A degenerate world must give a readable error and no `R_bar`, never a panic.
 fn degenerate(layout: Layout) -> Result<(), VanishingError> {
-    let world = World::build(
-        &WorldSpec {
-            layout,
-            clutter: 0.3,
-            variation: 0.3,
-            seed: 5,
-            desired_distance: 1.0,
-            desired_rotation: Vec3::zeros(),
-        },
-        TargetSpec {
-            side: SIDE,
-            kind: TargetKind::Disks {
-                radius: RADIUS,
-                polarity: Polarity::Dark,
-                mark: true,
-                center_disk: true,
-            },
-        },
-        Polarity::Dark,
-    );
+    let world = world(layout, 5, 0.3);
     let camera = TrueCamera::new(640, 480, [800.0, 0.0, 790.0, 320.0, 240.0]);
     let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
     let pose = avs::sim::trajectory::viewing_pose(0.9, 0.35, 0.7, 0.5, (0.02, -0.03));

@@ -145,8 +145,9 @@ pub fn correspond(
                             l[r2] = Some(c2);
                             u[c1] = true;
                             u[c2] = true;
-                            // The seed itself must be consistent.
-                            let seed_max: f64 = [(r1, c1), (r2, c2)]
+                            // The seed itself must be consistent: each pair within its
+                            // tolerance under the seed's own R_bar.
+                            let seed_ratios: Vec<f64> = [(r1, c1), (r2, c2)]
                                 .iter()
                                 .map(|&(rr, cc)| {
                                     let p = r * reference.families[rr].family.vanishing.direction;
@@ -154,19 +155,11 @@ pub fn correspond(
                                     sphere_angle(&p, &f.direction)
                                         / tolerance(params, reference.families[rr].family.vanishing.sigma(), f.sigma())
                                 })
-                                .fold(0.0, f64::max);
-                            if seed_max > 1.0 {
+                                .collect();
+                            if seed_ratios.iter().any(|x| !(*x <= 1.0)) {
                                 continue;
                             }
-                            let seed_residual: f64 = [(r1, c1), (r2, c2)]
-                                .iter()
-                                .map(|&(rr, cc)| {
-                                    let p = r * reference.families[rr].family.vanishing.direction;
-                                    let f = &current[cc].vanishing;
-                                    sphere_angle(&p, &f.direction)
-                                        / tolerance(params, reference.families[rr].family.vanishing.sigma(), f.sigma())
-                                })
-                                .sum();
+                            let seed_residual: f64 = seed_ratios.iter().sum();
                             if seed_residual > 2.0 || !(seed_residual.is_finite()) {
                                 continue;
                             }

@@ -14,7 +14,7 @@
 use super::correspond::{correspond, estimate};
 use super::families::{self, Family};
 use super::segments::{self, Segment};
-use super::{check_image, FamilyStatus, FrameResult, Params, Reference};
+use super::{check_image, FamilyStatus, FrameResult, Params, Reference, VanishingError};
 use crate::geometry::homography::{self, apply};
 use crate::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
@@ -60,19 +60,24 @@ impl Estimator {
     /// measured (mode (b) and the in-plane labels need it).
     pub fn process(&mut self, image: &GrayImage, target: Option<&[PixelPoint; 4]>) -> FrameResult {
         if let Err(e) = check_image(image, Some(self.reference.size)) {
-            self.last = None;
-            return FrameResult {
-                families: Vec::new(),
-                status: vec![FamilyStatus::Lost; self.reference.families.len()],
-                tracked: false,
-                estimate: Err(e),
-            };
+            return self.failed(e);
         }
         let g_px = self.target_homography(target);
         if let Some(result) = self.track(image, g_px.as_ref()) {
             return result;
         }
         self.detect(image, g_px.as_ref())
+    }
+
+    /// A frame that could not be processed: every family lost, no tracking state kept.
+    fn failed(&mut self, error: VanishingError) -> FrameResult {
+        self.last = None;
+        FrameResult {
+            families: Vec::new(),
+            status: vec![FamilyStatus::Lost; self.reference.families.len()],
+            tracked: false,
+            estimate: Err(error),
+        }
     }
 
     /// Desired -> current homography of the target, pixels (`g33 = 1`).
@@ -130,15 +135,7 @@ impl Estimator {
         let s = self.reference.conditioning;
         let found = match segments::detect(image, &self.params) {
             Ok(segs) => families::group(&segs, &s, &self.params),
-            Err(e) => {
-                self.last = None;
-                return FrameResult {
-                    families: Vec::new(),
-                    status: vec![FamilyStatus::Lost; self.reference.families.len()],
-                    tracked: false,
-                    estimate: Err(e),
-                };
-            }
+            Err(e) => return self.failed(e),
         };
         let g_c = self.conditioned(g_px);
         let labels = correspond(&self.reference, &found, g_c.as_ref(), &self.params);
