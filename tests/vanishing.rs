@@ -193,6 +193,8 @@ impl Report {
 }
 
 /// Process `n` random views (each its own world and camera) and compare with the truth.
+/// For investigation: `AVS_ONLY=i` processes view `i` only, `AVS_DEBUG=1` prints each
+/// view's families, labels and estimate, `AVS_DEBUG_DIR=dir` writes family overlays.
 fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let mut report = Report::default();
@@ -249,15 +251,6 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
             let v = s.unapply(&f.vanishing.direction);
             let (k, e) = nearest(&v, &true_vps);
             if e < 1.0 {
-                if std::env::var("AVS_DEBUG_Z").is_ok() {
-                    let t = s.apply(&true_vps[k]);
-                    let z = f.vanishing.angle_to(&t) / f.vanishing.sigma();
-                    println!(
-                        "zscore family {k} {z:.2} err {e:.4} sigma {:.4} n {}",
-                        f.vanishing.sigma().to_degrees(),
-                        f.segments.len()
-                    );
-                }
                 report.vp_errors.push(e);
                 family_of_current.push(Some(k));
             } else {
@@ -327,56 +320,6 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
                 &format!("{dir}/view{i}_desired.png"),
             );
             draw(&image, &result.families, &format!("{dir}/view{i}_current.png"));
-        }
-        if std::env::var("AVS_DEBUG_FAMILY").is_ok() {
-            for (k, f) in result.families.iter().enumerate() {
-                let v = s.unapply(&f.vanishing.direction);
-                let (t, e) = nearest(&v, &true_vps);
-                println!("current family {k}: nearest truth {t} err {e:.3} deg, sigma {:.4} deg, {} segments, support {:.0}, rms {:.2}", f.vanishing.sigma().to_degrees(), f.segments.len(), f.support, f.rms_normalized);
-                let vp = true_vps[t];
-                let res: Vec<String> = f
-                    .segments
-                    .iter()
-                    .map(|seg| {
-                        let d = (vp[0] - vp[2] * seg.centroid.u, vp[1] - vp[2] * seg.centroid.v);
-                        let tt = seg.line.direction();
-                        let cross = tt.0 * d.1 - tt.1 * d.0;
-                        let dot = tt.0 * d.0 + tt.1 * d.1;
-                        format!(
-                            "{:.3}@({:.0},{:.0})L{:.0}",
-                            (cross * dot.signum()).atan2(dot.abs()).to_degrees(),
-                            seg.centroid.u,
-                            seg.centroid.v,
-                            seg.length()
-                        )
-                    })
-                    .collect();
-                println!("   {}", res.join(" "));
-            }
-            for (k, f) in reference.families.iter().enumerate() {
-                let (t, e) = nearest(&s.unapply(&f.family.vanishing.direction), &desired_true);
-                let vp = desired_true[t];
-                let res: Vec<String> = f
-                    .family
-                    .segments
-                    .iter()
-                    .map(|seg| {
-                        let d = (vp[0] - vp[2] * seg.centroid.u, vp[1] - vp[2] * seg.centroid.v);
-                        let tt = seg.line.direction();
-                        let cross = tt.0 * d.1 - tt.1 * d.0;
-                        let dot = tt.0 * d.0 + tt.1 * d.1;
-                        format!(
-                            "{:.3}@({:.0},{:.0})L{:.0}s{:.4}",
-                            (cross * dot.signum()).atan2(dot.abs()).to_degrees(),
-                            seg.centroid.u,
-                            seg.centroid.v,
-                            seg.length(),
-                            seg.var_angle.sqrt().to_degrees()
-                        )
-                    })
-                    .collect();
-                println!("ref family {k} -> truth {t} err {e:.3}: {}", res.join(" "));
-            }
         }
         let estimate = result.estimate.as_ref().ok();
         if estimate.is_some_and(|e| e.mode == Mode::Plane) {
