@@ -10,7 +10,7 @@
 //!    -> control     adaptive law (37)-(40), baselines        (camera twist)
 //! ```
 //!
-//! Implemented so far: [`target`], [`vanishing`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
+//! Implemented so far: [`target`], [`vanishing`], [`signals`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
 //! straight edges), [`sim`] (true camera, world, oracle, renderer:
 //! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
 //! [`bridge`] (OpenCV, kept at the edge).
@@ -22,6 +22,7 @@ pub mod bridge;
 pub mod edge;
 pub mod geometry;
 pub mod scenario;
+pub mod signals;
 pub mod sim;
 pub mod target;
 pub mod vanishing;

@@ -3,6 +3,7 @@
 
 pub mod aruco;
 pub mod blobs;
+pub mod homography;
 pub mod lines;
 
 /// An OpenCV call failed.

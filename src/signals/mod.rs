@@ -1,0 +1,245 @@
+//! Stage 3: everything the controller consumes, from the labelled target points and
+//! `R_bar` (paper sections III-IV; servo-math §2 items 1, 5 and 6), in one [`Signals`]
+//! value per frame.
+//!
+//! ```text
+//!  p_i, p_i*  -> G_n      normalized DLT (exact for four points), Gauss-Newton on the
+//!                         symmetric transfer error when there are more
+//!  G_n, R_bar -> g33      closest rank-one fit of g33 G_n - R_bar
+//!  g33, G_n   -> alpha_i  = 1 / (g33 (G_n p_i*)_3), all positive
+//!             -> e_v      = [u1 - u1*, v1 - v1*, -ln alpha_1],  theta_bar u_bar
+//! ```
+//!
+//! **Why `g33` is a rank-one fit.** `G - R_bar = A x_h n*^T A^-1` has rank one
+//! (`G = g33 G_n`), so `R_bar^-1 G_n` has a double eigenvalue `1 / g33`. With noise the
+//! double eigenvalue splits (or turns complex); instead of picking one, `g33` minimizes
+//! the Frobenius distance of `g33 G_n - R_bar` to the rank-one matrices,
+//! `f(g) = sigma_2^2 + sigma_3^2` of `M = g G_n - R_bar`, a smooth function of one
+//! variable, by Newton steps from the eigenvalue pick.
+//!
+//! Where an input is missing or degenerate the status says so and the values that depend
+//! on it are `None`, never stale. Nothing here knows the intrinsics.
+
+mod homography;
+
+pub use homography::{fit_homography, symmetric_transfer_rms};
+
+use crate::geometry::{Mat3, PixelPoint, Vec3};
+use crate::vanishing::RotationSurrogate;
+
+/// Tunable parameters of the stage.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    /// Gauss-Newton iterations refining `G_n` when there are more than four points.
+    pub refine_iterations: usize,
+    /// Largest relative rank-one residual `sqrt(f(g33)) / |g33 G_n|_F` accepted.
+    pub max_rank_one_residual: f64,
+    /// Largest symmetric transfer RMS of `G_n` over the points accepted, px.
+    pub max_transfer_rms: f64,
+}
+
+impl Default for Params {
+    fn default() -> Self {
+        Self {
+            refine_iterations: 10,
+            max_rank_one_residual: 0.05,
+            max_transfer_rms: 2.0,
+        }
+    }
+}
+
+/// How far the signals of a frame could be formed.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Status {
+    /// Every value is present.
+    Valid,
+    /// The target points are missing (the target stage failed or lost points).
+    NoTarget,
+    /// The points fix no homography (three collinear, non-finite, or a bad fit).
+    DegenerateTarget(String),
+    /// `R_bar` is missing (the vanishing stage failed); `G_n` and `e_v`'s first two
+    /// components are present.
+    NoRotation(String),
+    /// `g33 G_n - R_bar` is not close to rank one.
+    NotRankOne(f64),
+    /// A depth ratio is not positive (a wrong `g33` sign or a bad measurement).
+    DepthNotPositive,
+}
+
+/// Quality figures of a frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Quality {
+    /// Eigenvalue-modulus defect of `R_bar` as measured.
+    pub rotation_defect: Option<f64>,
+    /// `sqrt(f(g33)) / |g33 G_n|_F`.
+    pub rank_one_residual: Option<f64>,
+    /// Symmetric transfer RMS of `G_n` over the point pairs, px (zero for four points).
+    pub transfer_rms: Option<f64>,
+}
+
+/// Everything the controller consumes for one frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signals {
+    /// What could be formed.
+    pub status: Status,
+    /// The current points `p_i` (pixels), when measured.
+    pub points: Option<Vec<PixelPoint>>,
+    /// The desired points `p_i*`.
+    pub desired_points: Vec<PixelPoint>,
+    /// `G_n` (desired to current, `g33 = 1` scaling of the fit).
+    pub g_n: Option<Mat3>,
+    /// `R_bar` (pixels).
+    pub r_bar: Option<Mat3>,
+    /// `theta_bar`, radians.
+    pub theta_bar: Option<f64>,
+    /// `u_bar`, unit, signed (servo-math §2.4).
+    pub u_bar: Option<Vec3>,
+    /// `theta_bar u_bar`.
+    pub theta_u: Option<Vec3>,
+    /// `g33`.
+    pub g33: Option<f64>,
+    /// `alpha_i = z_i* / z_i` for the first four points.
+    pub alpha: Option<[f64; 4]>,
+    /// `e_v = [u1 - u1*, v1 - v1*, -ln alpha_1]` (pixels, pixels, log).
+    pub e_v: Option<Vec3>,
+    /// Quality figures.
+    pub quality: Quality,
+}
+
+/// The closest rank-one fit: `g` minimizing `f(g) = sigma_2^2 + sigma_3^2` of
+/// `M = g G_n - R_bar`, with the relative residual `sqrt(f) / |g G_n|_F`.
+pub fn g33_rank_one(g_n: &Mat3, r_bar: &Mat3) -> Option<(f64, f64)> {
+    // From the singular values themselves (accurate to eps sigma_1 each), not from
+    // |M|^2 - lambda_max(M^T M), which cancels and would fix g only to sqrt(eps).
+    let f = |g: f64| {
+        let sv = (g_n * g - r_bar).singular_values();
+        let (mut a, mut b, mut c) = (sv[0], sv[1], sv[2]);
+        if a < b {
+            std::mem::swap(&mut a, &mut b);
+        }
+        if a < c {
+            std::mem::swap(&mut a, &mut c);
+        }
+        b * b + c * c
+    };
+    // Start: the closest pair among the eigenvalues of R_bar^-1 G_n is about 1 / g33.
+    let lambda = (r_bar.try_inverse()? * g_n).complex_eigenvalues();
+    let mut best_pair = (f64::INFINITY, 0.0);
+    for (i, j) in [(0, 1), (0, 2), (1, 2)] {
+        let gap = (lambda[i] - lambda[j]).norm();
+        if gap < best_pair.0 {
+            best_pair = (gap, 0.5 * (lambda[i].re + lambda[j].re));
+        }
+    }
+    if !(best_pair.1.abs() > 1e-300) {
+        return None;
+    }
+    let mut g = 1.0 / best_pair.1;
+    // Newton on f with central differences, step relative to g.
+    for _ in 0..20 {
+        let h = 1e-5 * g.abs().max(1e-12);
+        let (fm, f0, fp) = (f(g - h), f(g), f(g + h));
+        let d1 = (fp - fm) / (2.0 * h);
+        let d2 = (fp - 2.0 * f0 + fm) / (h * h);
+        if !(d2 > 0.0) {
+            break;
+        }
+        let step = -d1 / d2;
+        // Never jump far from the pick: f is only locally convex.
+        let step = step.clamp(-0.2 * g.abs(), 0.2 * g.abs());
+        if !(f(g + step) <= f0) {
+            break;
+        }
+        g += step;
+        if step.abs() < 1e-14 * g.abs() {
+            break;
+        }
+    }
+    let residual = f(g).sqrt() / (g_n * g).norm();
+    (g.is_finite() && residual.is_finite()).then_some((g, residual))
+}
+
+/// Form the signals of one frame. `current` are the measured `p_i` in the order of
+/// `desired` (at least four; `None` when the target stage did not measure them all);
+/// `rotation` is the vanishing stage's `R_bar`, or why it is missing.
+pub fn compute(
+    desired: &[PixelPoint],
+    current: Option<&[PixelPoint]>,
+    rotation: Result<&RotationSurrogate, String>,
+    params: &Params,
+) -> Signals {
+    let mut out = Signals {
+        status: Status::Valid,
+        points: current.map(|c| c.to_vec()),
+        desired_points: desired.to_vec(),
+        g_n: None,
+        r_bar: None,
+        theta_bar: None,
+        u_bar: None,
+        theta_u: None,
+        g33: None,
+        alpha: None,
+        e_v: None,
+        quality: Quality::default(),
+    };
+    if let Ok(r) = &rotation {
+        let finite =
+            r.r_bar.iter().all(|x| x.is_finite()) && r.theta_bar.is_finite() && r.u_bar.iter().all(|x| x.is_finite());
+        if finite {
+            out.r_bar = Some(r.r_bar);
+            out.theta_bar = Some(r.theta_bar);
+            out.u_bar = Some(r.u_bar);
+            out.theta_u = Some(r.theta_u());
+            out.quality.rotation_defect = Some(r.defect);
+        }
+    }
+    let Some(current) = current.filter(|c| c.len() == desired.len() && c.len() >= 4) else {
+        out.status = Status::NoTarget;
+        return out;
+    };
+    let g_n = match fit_homography(desired, current, params.refine_iterations) {
+        Ok(g) => g,
+        Err(why) => {
+            out.status = Status::DegenerateTarget(why);
+            return out;
+        }
+    };
+    let transfer = symmetric_transfer_rms(&g_n, desired, current);
+    out.quality.transfer_rms = transfer;
+    if !transfer.is_some_and(|t| t <= params.max_transfer_rms) {
+        out.status = Status::DegenerateTarget(format!("transfer error {transfer:?} px"));
+        return out;
+    }
+    out.g_n = Some(g_n);
+    let (p1, q1) = (current[0], desired[0]);
+    let Some(r_bar) = out.r_bar else {
+        out.status = Status::NoRotation(match rotation {
+            Err(why) => why,
+            Ok(_) => "R_bar is not finite".into(),
+        });
+        return out;
+    };
+    let Some((g33, residual)) = g33_rank_one(&g_n, &r_bar) else {
+        out.status = Status::NotRankOne(f64::INFINITY);
+        return out;
+    };
+    out.quality.rank_one_residual = Some(residual);
+    if !(residual <= params.max_rank_one_residual) {
+        out.status = Status::NotRankOne(residual);
+        return out;
+    }
+    let mut alpha = [0.0; 4];
+    for (k, a) in alpha.iter_mut().enumerate() {
+        let p = desired[k];
+        *a = 1.0 / (g33 * (g_n * Vec3::new(p.u, p.v, 1.0))[2]);
+    }
+    if !alpha.iter().all(|a| *a > 0.0 && a.is_finite()) {
+        out.g33 = Some(g33);
+        out.status = Status::DepthNotPositive;
+        return out;
+    }
+    out.g33 = Some(g33);
+    out.alpha = Some(alpha);
+    out.e_v = Some(Vec3::new(p1.u - q1.u, p1.v - q1.v, -alpha[0].ln()));
+    out
+}
