@@ -188,15 +188,22 @@ struct Rendered {
     alpha_p95: f64,
     transfer_rms: f64,
     invalid: usize,
+    with_alpha: usize,
 }
 
-/// 200 random views through the whole pixel pipeline (target, vanishing, signals).
+/// Random views through the whole pixel pipeline (target, vanishing, signals) until 200
+/// of them give depth ratios (the others lack `R_bar`: the vanishing stage's misses).
 fn rendered(seed: u64, render_params: RenderParams, title: &str) -> Rendered {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let (mut alpha_errors, mut transfers) = (Vec::new(), Vec::new());
     let (mut no_rotation, mut invalid) = (0, 0);
-    let n = 200;
-    for i in 0..n {
+    // Views until 200 of them have R_bar (and so depth ratios), at most 300.
+    let mut n = 0;
+    for i in 0..300 {
+        if alpha_errors.len() + invalid >= 200 {
+            break;
+        }
+        n += 1;
         let world = alcove(seed * 1000 + i as u64);
         let camera = random_camera(&mut rng);
         let camera_from_world = random_pose(&mut rng, &world, &camera, 1.0);
@@ -244,6 +251,7 @@ fn rendered(seed: u64, render_params: RenderParams, title: &str) -> Rendered {
         alpha_p95,
         transfer_rms,
         invalid,
+        with_alpha: alpha_errors.len(),
     }
 }
 
@@ -259,6 +267,7 @@ fn rendered_frames_give_depth_ratios_to_a_tenth_of_a_percent() {
     );
     assert!(r.transfer_rms <= 0.05, "transfer {}", r.transfer_rms);
     assert!(r.alpha_median <= 1e-3, "alpha median {}", r.alpha_median);
+    assert!(r.with_alpha >= 200, "only {} views with depth ratios", r.with_alpha);
     assert_eq!(r.invalid, 0, "a frame with R_bar gave no depth ratios");
 }
 
@@ -325,12 +334,8 @@ fn degenerate_inputs_give_statuses_not_panics() {
         Ok(&RotationSurrogate::from_r_bar(half_turn, 0.0)),
         &params,
     );
-    assert!(
-        matches!(s.status, Status::DepthNotPositive | Status::NotRankOne(_)),
-        "{:?}",
-        s.status
-    );
-    assert!(s.alpha.is_none() && s.e_v.is_none());
+    assert_eq!(s.status, Status::DepthNotPositive);
+    assert!(s.g33.is_none() && s.alpha.is_none() && s.e_v.is_none());
     // A good frame: everything present.
     let s = compute(&desired, Some(&moved), Ok(&rotation), &params);
     assert_eq!(s.status, Status::Valid);

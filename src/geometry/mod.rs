@@ -27,3 +27,21 @@ pub use so3::AngleAxis;
 pub type Vec3 = nalgebra::Vector3<f64>;
 /// 3x3 matrix of `f64`.
 pub type Mat3 = nalgebra::Matrix3<f64>;
+
+/// Eigenvalues of a 3x3 matrix, or `None` if it is not finite or the Schur iteration does
+/// not converge in 200 steps (nalgebra's unbounded `complex_eigenvalues` could spin).
+pub fn eigenvalues3(m: &Mat3) -> Option<nalgebra::Vector3<nalgebra::Complex<f64>>> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    nalgebra::linalg::Schur::try_new(*m, 1e-15, 200).map(|s| s.complex_eigenvalues())
+}
+
+/// Singular values of a 3x3 matrix, or `None` if it is not finite or the SVD does not
+/// converge in 200 steps.
+pub fn singular_values3(m: &Mat3) -> Option<Vec3> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    m.try_svd(false, false, 1e-15, 200).map(|s| s.singular_values)
+}

@@ -57,8 +57,8 @@ pub enum Status {
     NoTarget,
     /// The points fix no homography (three collinear, non-finite, or a bad fit).
     DegenerateTarget(String),
-    /// `R_bar` is missing (the vanishing stage failed); `G_n` and `e_v`'s first two
-    /// components are present.
+    /// `R_bar` is missing (the vanishing stage failed); `G_n` is present, `g33`, the depth
+    /// ratios and `e_v` are not (its third component needs `alpha_1`).
     NoRotation(String),
     /// `g33 G_n - R_bar` is not close to rank one.
     NotRankOne(f64),
@@ -82,7 +82,7 @@ pub struct Quality {
 pub struct Signals {
     /// What could be formed.
     pub status: Status,
-    /// The current points `p_i` (pixels), when measured.
+    /// The current points `p_i` (pixels), when they fix a homography.
     pub points: Option<Vec<PixelPoint>>,
     /// The desired points `p_i*`.
     pub desired_points: Vec<PixelPoint>,
@@ -112,7 +112,9 @@ pub fn g33_rank_one(g_n: &Mat3, r_bar: &Mat3) -> Option<(f64, f64)> {
     // From the singular values themselves (accurate to eps sigma_1 each), not from
     // |M|^2 - lambda_max(M^T M), which cancels and would fix g only to sqrt(eps).
     let f = |g: f64| {
-        let sv = (g_n * g - r_bar).singular_values();
+        let Some(sv) = crate::geometry::singular_values3(&(g_n * g - r_bar)) else {
+            return f64::INFINITY;
+        };
         let (mut a, mut b, mut c) = (sv[0], sv[1], sv[2]);
         if a < b {
             std::mem::swap(&mut a, &mut b);
@@ -123,7 +125,7 @@ pub fn g33_rank_one(g_n: &Mat3, r_bar: &Mat3) -> Option<(f64, f64)> {
         b * b + c * c
     };
     // Start: the closest pair among the eigenvalues of R_bar^-1 G_n is about 1 / g33.
-    let lambda = (r_bar.try_inverse()? * g_n).complex_eigenvalues();
+    let lambda = crate::geometry::eigenvalues3(&(r_bar.try_inverse()? * g_n))?;
     let mut best_pair = (f64::INFINITY, 0.0);
     for (i, j) in [(0, 1), (0, 2), (1, 2)] {
         let gap = (lambda[i] - lambda[j]).norm();
@@ -170,7 +172,7 @@ pub fn compute(
 ) -> Signals {
     let mut out = Signals {
         status: Status::Valid,
-        points: current.map(|c| c.to_vec()),
+        points: None,
         desired_points: desired.to_vec(),
         g_n: None,
         r_bar: None,
@@ -211,6 +213,7 @@ pub fn compute(
         return out;
     }
     out.g_n = Some(g_n);
+    out.points = Some(current.to_vec());
     let (p1, q1) = (current[0], desired[0]);
     let Some(r_bar) = out.r_bar else {
         out.status = Status::NoRotation(match rotation {
@@ -234,7 +237,7 @@ pub fn compute(
         *a = 1.0 / (g33 * (g_n * Vec3::new(p.u, p.v, 1.0))[2]);
     }
     if !alpha.iter().all(|a| *a > 0.0 && a.is_finite()) {
-        out.g33 = Some(g33);
+        // g33 is then exactly what cannot be trusted (its sign, or the measurement).
         out.status = Status::DepthNotPositive;
         return out;
     }

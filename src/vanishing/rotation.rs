@@ -248,7 +248,9 @@ pub fn unit_determinant(g: &Mat3) -> Option<Mat3> {
 
 /// How far `r` is from a conjugate rotation: `max_k | |lambda_k| - 1 |` over its eigenvalues.
 pub fn rotation_defect(r: &Mat3) -> f64 {
-    let lambda = r.complex_eigenvalues();
+    let Some(lambda) = crate::geometry::eigenvalues3(r) else {
+        return f64::INFINITY;
+    };
     lambda.iter().map(|l| (l.norm() - 1.0).abs()).fold(0.0, f64::max)
 }
 
@@ -317,7 +319,7 @@ impl RotationSurrogate {
 /// Similarity-covariant, so it commutes with the pixel conditioning. `None` if `r` has no
 /// complex pair (a rotation by about 0 or 180 degrees).
 pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
-    let lambda = r.complex_eigenvalues();
+    let lambda = crate::geometry::eigenvalues3(r)?;
     let k = (0..3).min_by(|&a, &b| lambda[a].im.abs().total_cmp(&lambda[b].im.abs()))?;
     let others: Vec<usize> = (0..3).filter(|&j| j != k).collect();
     if !(lambda[others[0]].im.abs() > 1e-9 && lambda[others[1]].im.abs() > 1e-9) {
@@ -325,7 +327,7 @@ pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
     }
     let mu = lambda[k].re;
     let m = r - Mat3::identity() * mu;
-    let svd = m.svd(true, true);
+    let svd = m.try_svd(true, true, 1e-15, 200)?;
     let (u_mat, v_t) = (svd.u?, svd.v_t?);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
@@ -351,8 +353,14 @@ pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
 /// `w` the basis vector least parallel to `u` (servo-math §2.4).
 pub fn signed_axis(r: &Mat3) -> Vec3 {
     let m = r - Mat3::identity();
-    let svd = m.svd(false, true);
-    let v_t = svd.v_t.expect("requested V^T");
+    // A non-finite or non-converging input has no axis; the optical axis stands in (its
+    // theta_bar is then not finite either, and the signals stage drops both).
+    let Some(svd) = m.try_svd(false, true, 1e-15, 200) else {
+        return Vec3::z();
+    };
+    let Some(v_t) = svd.v_t else {
+        return Vec3::z();
+    };
     let k = svd.singular_values.imin();
     let u: Vec3 = v_t.row(k).transpose().normalize();
     let j = u.iamin();
