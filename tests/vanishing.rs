@@ -9,7 +9,7 @@ use avs::geometry::{Mat3, Pose, Vec3};
 use avs::sim::oracle::{visible_family_lengths, Truth};
 use avs::sim::world::{Layout, World};
 use avs::sim::{render, RenderParams, TrueCamera};
-use avs::target;
+use avs::target::{self, TargetModel};
 use avs::vanishing::{Estimator, FamilyStatus, Mode, Params, Reference, VanishingError};
 use rand::SeedableRng;
 
@@ -342,17 +342,24 @@ fn reference_label(reference: &Reference, camera: &TrueCamera, world: &World, k:
     })
 }
 
-#[test]
-fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
-    let mut world = alcove(21);
-    let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
-    let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
+/// The reference taught from the desired image of `world` (noise-free render, target
+/// detected by the target stage), with the target model and default parameters.
+fn teach(world: &World, camera: &TrueCamera) -> (Reference, TargetModel, Params) {
+    let desired = render(world, camera, &world.desired_from_world, &RenderParams::default(), 0);
     let model = model();
     let p_star = target::detect(&desired, &model, &target::Params::default(), None)
         .unwrap()
         .points;
     let params = Params::default();
     let reference = Reference::from_image(&desired, Some(p_star), &params).unwrap();
+    (reference, model, params)
+}
+
+#[test]
+fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
+    let mut world = alcove(21);
+    let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
+    let (reference, model, params) = teach(&world, &camera);
     let roof = reference_label(&reference, &camera, &world, 3).expect("the roof family in the desired image");
     // A board in front of the alcove's top hides the sloped roof, not the target.
     world.add_occluder(0.0, -0.31, 0.2, 0.3, 0.5);
@@ -431,13 +438,8 @@ fn tracking_follows_the_families_along_an_approach() {
 fn bad_frames_give_errors_not_panics() {
     let world = alcove(3);
     let camera = TrueCamera::new(640, 480, [800.0, 0.0, 790.0, 320.0, 240.0]);
-    let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
-    let model = model();
-    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
-        .unwrap()
-        .points;
-    let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
+    let (reference, model, params) = teach(&world, &camera);
+    let mut estimator = Estimator::new(reference, params);
     let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.2), Vec3::new(0.02, -0.01, 0.05))
         * world.desired_from_world;
     let good = render(&world, &camera, &pose, &RenderParams::default(), 1);
