@@ -172,15 +172,9 @@ pub fn g_inf_from_pairs(pairs: &[Pair]) -> Result<Mat3, RotationError> {
     solve(Some(&first))
 }
 
-/// Mode (b): `G_inf = g33 G_n - x l*^T` (conditioned) from the target's homography `g_n`
-/// (desired to current), its vanishing line `l_star` in the desired image and two or more
-/// off-plane pairs.
-pub fn g_inf_from_plane(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<Mat3, RotationError> {
-    plane_solution(g_n, l_star, pairs).map(|s| s.0)
-}
-
-/// Mode (b) with the target homography at the same scale: `(G_inf, g33 G_n)`, i.e.
-/// `G_inf = g33 G_n - x l*^T` for the solved `(g33, x)`. Dividing both by
+/// Mode (b): from the target's homography `g_n` (desired to current, conditioned, any
+/// scale), its vanishing line `l_star` in the desired image and two or more off-plane
+/// pairs, `(G_inf, g33 G_n)` with `G_inf = g33 G_n - x l*^T` for the solved `(g33, x)`. Dividing both by
 /// `cbrt(det G_inf)` gives `R_bar` and the pixel homography `G = A H A^-1` itself, whose
 /// third row yields the depth ratios `alpha_i = 1 / (G p_i*)_3` (servo-math §2.5): they
 /// must all be positive for a physical solution (cheirality), which rejects labellings the
@@ -407,7 +401,7 @@ mod tests {
         let g_c = s.matrix() * g_px * s.inverse_matrix();
         let l_star = s.inverse_matrix().transpose() * a.try_inverse().unwrap().transpose() * n;
         let off = pairs_for(&r, &dirs[2..], &s);
-        let g = g_inf_from_plane(&(g_c * 3.7), &l_star, &off).unwrap();
+        let g = plane_solution(&(g_c * 3.7), &l_star, &off).unwrap().0;
         let est_b = RotationSurrogate::from_conditioned(&g, &s, 1e-6).unwrap();
         assert!((est_b.r_bar - r_bar).norm() < 1e-8 * r_bar.norm());
         // theta and the sign of the axis: u_bar ~ +A u.

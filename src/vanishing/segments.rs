@@ -55,12 +55,6 @@ impl Segment {
     pub fn length(&self) -> f64 {
         self.a.distance(&self.b)
     }
-
-    /// Unit direction from `a` to `b`.
-    pub fn direction(&self) -> (f64, f64) {
-        let l = self.length().max(1e-12);
-        ((self.b.u - self.a.u) / l, (self.b.v - self.a.v) / l)
-    }
 }
 
 /// Segments of a whole frame: detection, then re-measurement.
