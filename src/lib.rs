@@ -10,7 +10,7 @@
 //!    -> control     adaptive law (37)-(40), baselines        (camera twist)
 //! ```
 //!
-//! Implemented so far: [`target`], [`vanishing`], [`signals`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
+//! Implemented: [`target`], [`vanishing`], [`signals`], [`control`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
 //! straight edges), [`sim`] (true camera, world, oracle, renderer:
 //! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
 //! [`bridge`] (OpenCV, kept at the edge).
@@ -19,6 +19,8 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bridge;
+pub mod closed_loop;
+pub mod control;
 pub mod edge;
 pub mod geometry;
 pub mod scenario;

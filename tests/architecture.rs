@@ -45,3 +45,19 @@ fn pipeline_modules_never_name_the_simulator() {
         }
     }
 }
+
+/// The adaptive law takes no calibration at all, not even a nominal one: only the
+/// baselines may hold `Intrinsics` (wrapped as `NominalCalibration`).
+#[test]
+fn the_adaptive_controller_holds_no_calibration() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    for file in ["src/control/adaptive.rs", "src/control/regressors.rs"] {
+        let text = std::fs::read_to_string(root.join(file)).unwrap();
+        for (n, line) in text.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or("");
+            for word in ["Intrinsics", "NominalCalibration", "baseline"] {
+                assert!(!code.contains(word), "{file}:{}: names `{word}`: {line}", n + 1);
+            }
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! The `avs` command line: one submodule per subcommand.
 
 pub mod render;
+pub mod simulate;
 
 use clap::{Parser, Subcommand};
 
@@ -20,18 +21,26 @@ pub enum Command {
     Scenarios,
     /// Render a scenario's image sequence with its ground truth.
     Render(render::RenderArgs),
+    /// Run a scenario's closed loop (the main job).
+    Simulate(simulate::SimulateArgs),
 }
 
 /// Run the command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Scenarios => {
+            use std::io::Write;
+            let mut out = std::io::stdout().lock();
             for (name, text) in avs::scenario::BUILTIN {
                 let summary = text.lines().find_map(|l| l.strip_prefix("# ")).unwrap_or("");
-                println!("{name:<12} {summary}");
+                // A closed pipe (`| head`) is not an error worth a panic.
+                if writeln!(out, "{name:<12} {summary}").is_err() {
+                    break;
+                }
             }
             Ok(())
         }
         Command::Render(args) => render::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
     }
 }

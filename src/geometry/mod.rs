@@ -11,6 +11,7 @@
 
 pub mod conditioning;
 pub mod conic;
+pub mod decompose;
 pub mod homography;
 pub mod intrinsics;
 pub mod points;

@@ -15,6 +15,11 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("default", include_str!("../../assets/scenarios/default.toml")),
     ("marker", include_str!("../../assets/scenarios/marker.toml")),
     ("plate", include_str!("../../assets/scenarios/plate.toml")),
+    ("rot90-z", include_str!("../../assets/scenarios/rot90-z.toml")),
+    ("rot180-z", include_str!("../../assets/scenarios/rot180-z.toml")),
+    ("zoom", include_str!("../../assets/scenarios/zoom.toml")),
+    ("visp-2.5d", include_str!("../../assets/scenarios/visp-2.5d.toml")),
+    ("calib-50", include_str!("../../assets/scenarios/calib-50.toml")),
 ];
 
 /// What can go wrong with a scenario.
@@ -86,6 +91,115 @@ pub struct Scenario {
     /// Rendering and sensor.
     #[serde(default)]
     pub render: RenderSection,
+    /// Gains and limits of the adaptive controller (and the limits of every controller).
+    #[serde(default)]
+    pub controller: ControllerSection,
+    /// What the baselines are told: a nominal calibration and desired depth.
+    #[serde(default)]
+    pub baseline: BaselineSection,
+}
+
+/// A diagonal gain matrix: one number for every entry, or one number per entry.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Diagonal {
+    /// The same value on the whole diagonal.
+    Scalar(f64),
+    /// One value per entry.
+    Entries(Vec<f64>),
+}
+
+impl Diagonal {
+    fn to_array<const N: usize>(&self) -> Option<[f64; N]> {
+        match self {
+            Diagonal::Scalar(x) => Some([*x; N]),
+            Diagonal::Entries(v) => v.as_slice().try_into().ok(),
+        }
+    }
+
+    fn values(&self) -> Vec<f64> {
+        match self {
+            Diagonal::Scalar(x) => vec![*x],
+            Diagonal::Entries(v) => v.clone(),
+        }
+    }
+}
+
+/// `[controller]`: the paper's gains (37)-(40) and the velocity limits. See the README.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// `gamma_1..3` of (37), 1/s.
+    pub rotation_gains: [f64; 3],
+    /// `gamma_4..6` of (38).
+    pub eta_update_gains: [f64; 3],
+    /// `gamma_7..9` of (39).
+    pub translation_gains: [f64; 3],
+    /// Diagonal of `Gamma_1` (15 entries) of (40).
+    pub phi1_update_gains: Diagonal,
+    /// Diagonal of `Gamma_2` (13 entries).
+    pub phi2_update_gains: Diagonal,
+    /// Diagonal of `Gamma_3` (5 entries).
+    pub phi3_update_gains: Diagonal,
+    /// Initial `eta^`.
+    pub eta_initial: [f64; 3],
+    /// Initial `phi^_1` (15 numbers; default zero).
+    pub phi1_initial: Option<Vec<f64>>,
+    /// Initial `phi^_2` (13 numbers; default zero).
+    pub phi2_initial: Option<Vec<f64>>,
+    /// Initial `phi^_3` (5 numbers; default zero).
+    pub phi3_initial: Option<Vec<f64>>,
+    /// Largest camera speed, m/s.
+    pub max_speed_m_s: f64,
+    /// Largest camera rotation rate, degrees/s.
+    pub max_rate_deg_s: f64,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        let g = crate::control::AdaptiveGains::default();
+        let s = crate::control::Saturation::default();
+        Self {
+            rotation_gains: g.rotation,
+            eta_update_gains: g.eta_update,
+            translation_gains: g.translation,
+            phi1_update_gains: Diagonal::Scalar(g.phi1_update[0]),
+            phi2_update_gains: Diagonal::Scalar(g.phi2_update[0]),
+            phi3_update_gains: Diagonal::Scalar(g.phi3_update[0]),
+            eta_initial: g.eta0,
+            phi1_initial: None,
+            phi2_initial: None,
+            phi3_initial: None,
+            max_speed_m_s: s.max_speed,
+            max_rate_deg_s: s.max_rate.to_degrees(),
+        }
+    }
+}
+
+/// `[baseline]`: the nominal guesses of the baselines (IBVS, 2.5D), wrong by default.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaselineSection {
+    /// `A_hat = [a1, a2, a3, a4, a5]`; default: focal `1.25 x width`, no skew, image centre.
+    pub a_hat: Option<[f64; 5]>,
+    /// `Z_hat*`, metres; default `1.25 x desired.distance_m`.
+    pub desired_depth_m: Option<f64>,
+    /// Proportional gain `lambda`, 1/s.
+    pub gain: f64,
+    /// IBVS interaction matrix depths: `current`, `desired` or `mean`.
+    pub depth: crate::control::DepthEstimate,
+}
+
+impl Default for BaselineSection {
+    fn default() -> Self {
+        let b = crate::control::BaselineParams::default();
+        Self {
+            a_hat: None,
+            desired_depth_m: None,
+            gain: b.gain,
+            depth: b.depth,
+        }
+    }
 }
 
 /// `[camera]`: the TRUE camera, `A = [[a1, a2, a4], [0, a3, a5], [0, 0, 1]]`.
@@ -186,6 +300,13 @@ pub struct RenderSection {
     pub vignetting: f64,
     /// Uneven light amplitude `0..=0.9`.
     pub uneven_light: f64,
+}
+
+fn initial_or<const N: usize>(given: &Option<Vec<f64>>, default: [f64; N]) -> [f64; N] {
+    given
+        .as_deref()
+        .and_then(|v| <[f64; N]>::try_from(v).ok())
+        .unwrap_or(default)
 }
 
 mod defaults {
@@ -390,8 +511,8 @@ impl Scenario {
         range(
             "initial.rotation_deg",
             rv.norm(),
-            rv.norm() <= 179.0,
-            "rotation angle must be at most 179 degrees",
+            rv.norm() <= 180.0,
+            "rotation angle must be at most 180 degrees",
         )?;
         let t = &self.target;
         range(
@@ -466,6 +587,96 @@ impl Scenario {
             r.uneven_light,
             (0.0..=0.9).contains(&r.uneven_light),
             "must be in [0, 0.9]",
+        )?;
+        let c = &self.controller;
+        for (name, gains) in [
+            ("controller.rotation_gains", &c.rotation_gains),
+            ("controller.eta_update_gains", &c.eta_update_gains),
+            ("controller.translation_gains", &c.translation_gains),
+        ] {
+            for (i, &g) in gains.iter().enumerate() {
+                range(&format!("{name}[{i}]"), g, g > 0.0 && g <= 1e4, "must be in (0, 1e4]")?;
+            }
+        }
+        for (name, gains, n) in [
+            ("controller.phi1_update_gains", &c.phi1_update_gains, 15),
+            ("controller.phi2_update_gains", &c.phi2_update_gains, 13),
+            ("controller.phi3_update_gains", &c.phi3_update_gains, 5),
+        ] {
+            let values = gains.values();
+            if values.len() != 1 && values.len() != n {
+                return Err(ScenarioError::Range {
+                    origin: origin.to_string(),
+                    key: name.to_string(),
+                    value: format!("{} entries", values.len()),
+                    expected: format!("one number or {n} numbers"),
+                });
+            }
+            for (i, &g) in values.iter().enumerate() {
+                range(&format!("{name}[{i}]"), g, g > 0.0 && g <= 1e4, "must be in (0, 1e4]")?;
+            }
+        }
+        for (name, initial, n) in [
+            ("controller.phi1_initial", &c.phi1_initial, 15),
+            ("controller.phi2_initial", &c.phi2_initial, 13),
+            ("controller.phi3_initial", &c.phi3_initial, 5),
+        ] {
+            let Some(values) = initial else { continue };
+            if values.len() != n {
+                return Err(ScenarioError::Range {
+                    origin: origin.to_string(),
+                    key: name.to_string(),
+                    value: format!("{} entries", values.len()),
+                    expected: format!("{n} numbers"),
+                });
+            }
+            for (i, &x) in values.iter().enumerate() {
+                range(&format!("{name}[{i}]"), x, x.abs() <= 1e6, "must be in [-1e6, 1e6]")?;
+            }
+        }
+        for (i, &e) in c.eta_initial.iter().enumerate() {
+            range(
+                &format!("controller.eta_initial[{i}]"),
+                e,
+                e.abs() <= 1e3,
+                "must be in [-1e3, 1e3]",
+            )?;
+        }
+        range(
+            "controller.max_speed_m_s",
+            c.max_speed_m_s,
+            c.max_speed_m_s > 0.0 && c.max_speed_m_s <= 10.0,
+            "must be in (0, 10]",
+        )?;
+        range(
+            "controller.max_rate_deg_s",
+            c.max_rate_deg_s,
+            c.max_rate_deg_s > 0.0 && c.max_rate_deg_s <= 1000.0,
+            "must be in (0, 1000]",
+        )?;
+        let b = &self.baseline;
+        if let Some(a_hat) = b.a_hat {
+            for (i, &v) in a_hat.iter().enumerate() {
+                let key = format!("baseline.a_hat[{i}]");
+                match i {
+                    0 | 2 => range(&key, v, v > 1.0 && v < 1e5, "focal length must be in (1, 1e5) pixels")?,
+                    _ => range(&key, v, v.abs() < 1e5, "must be finite and within 1e5 pixels")?,
+                }
+            }
+        }
+        if let Some(z) = b.desired_depth_m {
+            range(
+                "baseline.desired_depth_m",
+                z,
+                z > 0.01 && z <= 100.0,
+                "must be in (0.01, 100] metres",
+            )?;
+        }
+        range(
+            "baseline.gain",
+            b.gain,
+            b.gain > 0.0 && b.gain <= 1e3,
+            "must be in (0, 1e3]",
         )?;
         // The target must be in front of the camera at the start.
         let camera_from_desired = self.initial_desired_from_camera().inverse();
@@ -554,6 +765,39 @@ impl Scenario {
         Ok(World::build(&spec, self.target_spec()?, self.target.polarity))
     }
 
+    /// Controller parameters of `[controller]` and `[baseline]`.
+    pub fn controller_params(&self) -> crate::control::ControllerParams {
+        use crate::control::{AdaptiveGains, BaselineParams, ControllerParams, NominalCalibration, Saturation};
+        let c = &self.controller;
+        let defaults = AdaptiveGains::default();
+        let adaptive = AdaptiveGains {
+            rotation: c.rotation_gains,
+            eta_update: c.eta_update_gains,
+            translation: c.translation_gains,
+            phi1_update: c.phi1_update_gains.to_array().unwrap_or(defaults.phi1_update),
+            phi2_update: c.phi2_update_gains.to_array().unwrap_or(defaults.phi2_update),
+            phi3_update: c.phi3_update_gains.to_array().unwrap_or(defaults.phi3_update),
+            eta0: c.eta_initial,
+            phi1_0: initial_or(&c.phi1_initial, defaults.phi1_0),
+            phi2_0: initial_or(&c.phi2_initial, defaults.phi2_0),
+            phi3_0: initial_or(&c.phi3_initial, defaults.phi3_0),
+        };
+        let b = &self.baseline;
+        ControllerParams {
+            adaptive,
+            baseline: BaselineParams {
+                nominal: b.a_hat.map(|a| NominalCalibration(crate::geometry::Intrinsics::new(a))),
+                desired_depth: b.desired_depth_m.unwrap_or(1.25 * self.desired.distance_m),
+                gain: b.gain,
+                depth: b.depth,
+            },
+            saturation: Saturation {
+                max_speed: c.max_speed_m_s,
+                max_rate: c.max_rate_deg_s.to_radians(),
+            },
+        }
+    }
+
     /// Renderer parameters of `[render]`.
     pub fn render_params(&self) -> RenderParams {
         let r = &self.render;
@@ -613,6 +857,44 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("fps"), "{e}");
+    }
+
+    #[test]
+    fn controller_and_baseline_tables_map_to_the_parameters() {
+        let text = format!(
+            "{MINIMAL}[controller]\nrotation_gains = [1, 2, 3]\nphi2_update_gains = 0.5\n\
+             phi3_update_gains = [1, 2, 3, 4, 5]\nphi3_initial = [0, 0, 0, 0, 0.25]\nmax_rate_deg_s = 45\n\
+             [baseline]\na_hat = [700, 0, 710, 300, 200]\ndepth = \"mean\"\n"
+        );
+        let s = Scenario::parse(&text, "x").unwrap();
+        let p = s.controller_params();
+        assert_eq!(p.adaptive.rotation, [1.0, 2.0, 3.0]);
+        assert_eq!(p.adaptive.phi2_update, [0.5; 13]);
+        assert_eq!(p.adaptive.phi3_update, [1.0, 2.0, 3.0, 4.0, 5.0]);
+        assert_eq!(p.adaptive.phi3_0[4], 0.25);
+        assert!((p.saturation.max_rate - 45f64.to_radians()).abs() < 1e-15);
+        assert_eq!(p.baseline.nominal.unwrap().0.a, [700.0, 0.0, 710.0, 300.0, 200.0]);
+        assert_eq!(p.baseline.depth, crate::control::DepthEstimate::Mean);
+        // Z_hat* defaults to 1.25 times the true desired distance.
+        assert!((p.baseline.desired_depth - 1.25).abs() < 1e-15);
+        for (bad, key) in [
+            (
+                "[controller]\nphi1_update_gains = [1, 2]\n",
+                "controller.phi1_update_gains",
+            ),
+            (
+                "[controller]\nrotation_gains = [1, -2, 3]\n",
+                "controller.rotation_gains[1]",
+            ),
+            ("[controller]\nphi2_initial = [1]\n", "controller.phi2_initial"),
+            ("[baseline]\na_hat = [0, 0, 800, 320, 240]\n", "baseline.a_hat[0]"),
+            ("[baseline]\ndepth = \"far\"\n", "depth"),
+        ] {
+            let e = Scenario::parse(&format!("{MINIMAL}{bad}"), "x")
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "expected '{key}' in: {e}");
+        }
     }
 
     #[test]

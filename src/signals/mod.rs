@@ -66,6 +66,21 @@ pub enum Status {
     DepthNotPositive,
 }
 
+impl Status {
+    /// A short label for logs: `valid`, `no-target`, `degenerate-target`, `no-rotation`,
+    /// `not-rank-one`, `depth-not-positive`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            Status::Valid => "valid",
+            Status::NoTarget => "no-target",
+            Status::DegenerateTarget(_) => "degenerate-target",
+            Status::NoRotation(_) => "no-rotation",
+            Status::NotRankOne(_) => "not-rank-one",
+            Status::DepthNotPositive => "depth-not-positive",
+        }
+    }
+}
+
 /// Quality figures of a frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Quality {

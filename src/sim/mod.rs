@@ -3,6 +3,8 @@
 //! per-frame pipeline (`target`, `vanishing`, `signals`, `control`) never imports it.
 
 pub mod camera;
+pub mod ideal;
+pub mod lyapunov;
 pub mod oracle;
 pub mod render;
 pub mod trajectory;

@@ -168,57 +168,20 @@ pub fn visible_family_lengths(world: &World, camera: &TrueCamera, camera_from_wo
 ///
 /// With `m_1 = A^-1 p_1 = [b1 u + b2 v + b4, b3 v + b5, 1]` and `c = m_1 x w_c`, (31) gives
 /// `[Y phi]_1 = a1 c1 + a2 c2 + (a4 - u) c3`, `[Y phi]_2 = a3 c2 + (a5 - v) c3`,
-/// `[Y phi]_3 = c3`, and (33) expands into the monomials listed in [`PHI1_TERMS`],
-/// [`PHI2_TERMS`], [`PHI3_TERMS`] (15, 13 and 5 terms; `w` = `w_c`, `vc` = `v_c`,
-/// `alpha` = `alpha_1`, `(u, v)` = `p_1`). `phi_i` holds each monomial's coefficient.
+/// `[Y phi]_3 = c3`, and (33) expands into the monomials of the controller's regressors
+/// [`crate::control::regressors`] (15, 13 and 5 terms). `phi_i` holds each monomial's
+/// coefficient; `tests/control.rs` checks `Y_i . phi_i` against (33) computed directly.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerTruth {
     /// `eta_1 = b2/b3, eta_2 = b4, eta_3 = b5` (34).
     pub eta: [f64; 3],
-    /// Coefficients of [`PHI1_TERMS`].
+    /// Coefficients of [`crate::control::regressors::Y1_TERMS`].
     pub phi1: [f64; 15],
-    /// Coefficients of [`PHI2_TERMS`].
+    /// Coefficients of [`crate::control::regressors::Y2_TERMS`].
     pub phi2: [f64; 13],
-    /// Coefficients of [`PHI3_TERMS`].
+    /// Coefficients of [`crate::control::regressors::Y3_TERMS`].
     pub phi3: [f64; 5],
 }
-
-/// Monomials of `Y_1`, in order.
-pub const PHI1_TERMS: [&str; 15] = [
-    "w1",
-    "w2",
-    "w3",
-    "u w3",
-    "v w3",
-    "u w2",
-    "v w2",
-    "u^2 w2",
-    "u v w2",
-    "u w1",
-    "v w1",
-    "u v w1",
-    "alpha vc2",
-    "alpha u vc3",
-    "alpha vc3",
-];
-/// Monomials of `Y_2`, in order.
-pub const PHI2_TERMS: [&str; 13] = [
-    "w1",
-    "u w3",
-    "v w3",
-    "w3",
-    "u w2",
-    "v w2",
-    "w2",
-    "u v w2",
-    "v^2 w2",
-    "v w1",
-    "v^2 w1",
-    "alpha v vc3",
-    "alpha vc3",
-];
-/// Monomials of `Y_3`, in order.
-pub const PHI3_TERMS: [&str; 5] = ["u w2", "v w2", "w2", "v w1", "w1"];
 
 impl ControllerTruth {
     /// The constants for intrinsics `k` (the true `A`, or `S A` in scaled pixels) and `z1*`.
@@ -361,100 +324,6 @@ mod tests {
             let mapped = HomogeneousPixel::new(t.r_bar * v_star.vector()).unwrap();
             assert!(mapped.angle_to(v) < 1e-12);
         }
-    }
-
-    /// The right-hand sides of (33) computed directly from `A`, `z1*` and the signals.
-    fn rhs_33(k: &Intrinsics, z: f64, p: (f64, f64), alpha: f64, vc: Vec3, w: Vec3) -> [f64; 3] {
-        let [a1, a2, a3, a4, a5] = k.a;
-        let m1 = k.inverse_matrix() * Vec3::new(p.0, p.1, 1.0);
-        let a_e = Mat3::new(a1, a2, a4 - p.0, 0.0, a3, a5 - p.1, 0.0, 0.0, 1.0);
-        let y_phi = a_e * so3::skew(&m1) * w; // (31)
-        [
-            z / a1 * y_phi[0] - alpha * a2 / a1 * vc[1] + (p.0 - a4) / a1 * alpha * vc[2],
-            z / a3 * y_phi[1] + (p.1 - a5) / a3 * alpha * vc[2],
-            z * y_phi[2],
-        ]
-    }
-
-    /// The monomials of PHI1_TERMS, PHI2_TERMS, PHI3_TERMS, evaluated (test-side copy).
-    fn monomials(p: (f64, f64), alpha: f64, vc: Vec3, w: Vec3) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
-        let (u, v) = p;
-        let y1 = vec![
-            w[0],
-            w[1],
-            w[2],
-            u * w[2],
-            v * w[2],
-            u * w[1],
-            v * w[1],
-            u * u * w[1],
-            u * v * w[1],
-            u * w[0],
-            v * w[0],
-            u * v * w[0],
-            alpha * vc[1],
-            alpha * u * vc[2],
-            alpha * vc[2],
-        ];
-        let y2 = vec![
-            w[0],
-            u * w[2],
-            v * w[2],
-            w[2],
-            u * w[1],
-            v * w[1],
-            w[1],
-            u * v * w[1],
-            v * v * w[1],
-            v * w[0],
-            v * v * w[0],
-            alpha * v * vc[2],
-            alpha * vc[2],
-        ];
-        let y3 = vec![u * w[1], v * w[1], w[1], v * w[0], w[0]];
-        (y1, y2, y3)
-    }
-
-    #[test]
-    fn phi_reproduces_equation_33() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(33);
-        for _ in 0..1000 {
-            let a1 = rng.gen_range(300.0..1500.0);
-            let k = Intrinsics::new([
-                a1,
-                rng.gen_range(-0.05..0.05) * a1,
-                a1 * rng.gen_range(0.8..1.25),
-                rng.gen_range(160.0..480.0),
-                rng.gen_range(120.0..360.0),
-            ]);
-            let z = rng.gen_range(0.3..3.0);
-            let p = (rng.gen_range(0.0..640.0), rng.gen_range(0.0..480.0));
-            let alpha = rng.gen_range(0.3..3.0);
-            let mut r3 = || {
-                Vec3::new(
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                    rng.gen_range(-1.0..1.0),
-                )
-            };
-            let (vc, w) = (r3(), r3());
-            let ct = ControllerTruth::new(&k, z);
-            let (y1, y2, y3) = monomials(p, alpha, vc, w);
-            let dot = |y: &[f64], phi: &[f64]| y.iter().zip(phi).map(|(a, b)| a * b).sum::<f64>();
-            let rhs = rhs_33(&k, z, p, alpha, vc, w);
-            for (i, got) in [dot(&y1, &ct.phi1), dot(&y2, &ct.phi2), dot(&y3, &ct.phi3)]
-                .iter()
-                .enumerate()
-            {
-                assert!(
-                    (got - rhs[i]).abs() <= 1e-9 * (1.0 + rhs[i].abs()),
-                    "row {i}: {got} vs {}",
-                    rhs[i]
-                );
-            }
-        }
-        assert_eq!((PHI1_TERMS.len(), PHI2_TERMS.len(), PHI3_TERMS.len()), (15, 13, 5));
     }
 
     #[test]

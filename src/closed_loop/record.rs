@@ -1,0 +1,180 @@
+//! One frame of a closed-loop run: the `log.csv` row.
+
+use super::StageTimes;
+use crate::control::{Command, CommandStatus};
+use crate::geometry::{so3, PixelPoint, Pose, Vec3};
+use crate::signals::Signals;
+use crate::sim::{TrueCamera, Truth};
+
+/// The columns of `log.csv`, in order. Empty fields are values that were not measured.
+pub const LOG_HEADER: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,\
+alpha1_meas,alpha1_true,ev1,ev2,ev3,vx,vy,vz,wx,wy,wz,eta_hat_norm,phi_hat_norm,V_w,V_v,\
+u1,v1,u2,v2,u3,v3,u4,v4,ms_detect,ms_vp,ms_signals,ms_control,ms_render,\
+command,reason,ev1_true,ev2_true,ev3_true,point_err_px,outside_px,cam_x,cam_y,cam_z,cam_rx,cam_ry,cam_rz";
+
+/// One frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameRecord {
+    /// Frame index.
+    pub frame: usize,
+    /// Time, s.
+    pub t: f64,
+    /// The signals' status label.
+    pub status: &'static str,
+    /// True translation error `|x_f|`, m.
+    pub trans_err_m: f64,
+    /// True rotation error `theta`, degrees.
+    pub rot_err_deg: f64,
+    /// Measured `theta_bar`, degrees.
+    pub theta_meas_deg: Option<f64>,
+    /// True `theta`, degrees.
+    pub theta_true_deg: f64,
+    /// Measured `alpha_1`.
+    pub alpha1_meas: Option<f64>,
+    /// True `alpha_1`.
+    pub alpha1_true: f64,
+    /// Measured `e_v` (px, px, log).
+    pub ev_meas: Option<Vec3>,
+    /// The commanded twist `[vx, vy, vz, wx, wy, wz]`, m/s and rad/s.
+    pub twist: [f64; 6],
+    /// `|eta^|`, `|phi^|` (adaptive controllers).
+    pub estimates: Option<(f64, f64)>,
+    /// `V_w` (46).
+    pub v_w: Option<f64>,
+    /// `V_v` (52).
+    pub v_v: Option<f64>,
+    /// The measured points `p_1..p_4`.
+    pub points: Option<[PixelPoint; 4]>,
+    /// Per-stage milliseconds.
+    pub times: StageTimes,
+    /// `ok`, `saturated` or `hold`.
+    pub command: &'static str,
+    /// Why the command was held or the signals are not valid (empty otherwise).
+    pub reason: String,
+    /// True `e_v`.
+    pub ev_true: Vec3,
+    /// Largest distance of a true point from its desired position, px.
+    pub point_err_px: f64,
+    /// Largest distance of a true point outside the image, px (0 when all are inside).
+    pub outside_px: f64,
+    /// Camera position in the desired frame `F*`, m.
+    pub camera_in_desired: Vec3,
+    /// The true pose `(R, x_f)` of this frame.
+    pub camera_from_desired: Pose,
+}
+
+impl FrameRecord {
+    /// Assemble a frame's record.
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        frame: usize,
+        t: f64,
+        truth: &Truth,
+        signals: &Signals,
+        command: &Command,
+        estimates: Option<(f64, f64)>,
+        (v_w, v_v): (Option<f64>, Option<f64>),
+        times: StageTimes,
+        camera: &TrueCamera,
+    ) -> Self {
+        let x_f = truth.camera_from_desired.translation;
+        let points = signals
+            .points
+            .as_ref()
+            .and_then(|p| <[PixelPoint; 4]>::try_from(p.get(..4)?).ok());
+        let (w, h) = (camera.width as f64, camera.height as f64);
+        let outside = truth
+            .points
+            .iter()
+            .map(|p| {
+                let du = (-0.5 - p.u).max(p.u - (w - 0.5)).max(0.0);
+                let dv = (-0.5 - p.v).max(p.v - (h - 0.5)).max(0.0);
+                du.hypot(dv)
+            })
+            .fold(0.0, f64::max);
+        let point_err = truth
+            .points
+            .iter()
+            .zip(&truth.desired_points)
+            .map(|(p, q)| p.distance(q))
+            .fold(0.0, f64::max);
+        let reason = match &command.status {
+            CommandStatus::Hold(why) => why.clone(),
+            _ => match &signals.status {
+                crate::signals::Status::Valid => String::new(),
+                other => format!("{other:?}"),
+            },
+        };
+        let tw = command.twist;
+        Self {
+            frame,
+            t,
+            status: signals.status.label(),
+            trans_err_m: x_f.norm(),
+            rot_err_deg: so3::angle_axis(&truth.camera_from_desired.rotation).theta.to_degrees(),
+            theta_meas_deg: signals.theta_bar.map(f64::to_degrees),
+            theta_true_deg: truth.theta.to_degrees(),
+            alpha1_meas: signals.alpha.map(|a| a[0]),
+            alpha1_true: truth.alpha[0],
+            ev_meas: signals.e_v,
+            twist: [tw.v[0], tw.v[1], tw.v[2], tw.w[0], tw.w[1], tw.w[2]],
+            estimates,
+            v_w,
+            v_v,
+            points,
+            times,
+            command: command.status.label(),
+            reason,
+            ev_true: truth.e_v,
+            point_err_px: point_err,
+            outside_px: outside,
+            camera_in_desired: truth.camera_from_desired.inverse().translation,
+            camera_from_desired: truth.camera_from_desired,
+        }
+    }
+
+    /// The `log.csv` row (no newline), in the order of [`LOG_HEADER`].
+    pub fn csv_row(&self) -> String {
+        fn opt(x: Option<f64>) -> String {
+            x.filter(|v| v.is_finite()).map(|v| v.to_string()).unwrap_or_default()
+        }
+        let mut f: Vec<String> = vec![
+            self.frame.to_string(),
+            self.t.to_string(),
+            self.status.to_string(),
+            self.trans_err_m.to_string(),
+            self.rot_err_deg.to_string(),
+            opt(self.theta_meas_deg),
+            self.theta_true_deg.to_string(),
+            opt(self.alpha1_meas),
+            self.alpha1_true.to_string(),
+        ];
+        for i in 0..3 {
+            f.push(opt(self.ev_meas.map(|e| e[i])));
+        }
+        f.extend(self.twist.iter().map(|x| x.to_string()));
+        f.push(opt(self.estimates.map(|e| e.0)));
+        f.push(opt(self.estimates.map(|e| e.1)));
+        f.push(opt(self.v_w));
+        f.push(opt(self.v_v));
+        for i in 0..4 {
+            f.push(opt(self.points.map(|p| p[i].u)));
+            f.push(opt(self.points.map(|p| p[i].v)));
+        }
+        let t = &self.times;
+        for x in [t.detect, t.vanishing, t.signals, t.control, t.render] {
+            f.push(opt(x));
+        }
+        f.push(self.command.to_string());
+        // The reason is free text: quote it, doubling inner quotes.
+        f.push(format!("\"{}\"", self.reason.replace('"', "\"\"")));
+        f.extend(self.ev_true.iter().map(|x| x.to_string()));
+        f.push(self.point_err_px.to_string());
+        f.push(self.outside_px.to_string());
+        f.extend(self.camera_in_desired.iter().map(|x| x.to_string()));
+        // Orientation of F in F*, as a rotation vector in degrees.
+        let rv = so3::log(&self.camera_from_desired.rotation.transpose());
+        f.extend(rv.iter().map(|x| x.to_degrees().to_string()));
+        f.join(",")
+    }
+}

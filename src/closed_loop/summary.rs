@@ -1,0 +1,203 @@
+//! The end-of-run summary (`summary.json`) and the convergence criteria.
+//!
+//! **Converged** means: from some frame `k` to the end of the run, every frame meets every
+//! criterion on the *true* errors (`|e_v1|, |e_v2|` of `O_1` in pixels, `|e_v3|`, the rotation
+//! angle, and, when set, the translation); `frames_to_converge` is the first such `k`.
+//! Final errors are medians over the last second of the run.
+
+use super::{FrameRecord, Measure, RunSpec};
+use crate::sim::TrueCamera;
+use std::collections::BTreeMap;
+
+/// Thresholds on the true errors.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Criteria {
+    /// Largest `|e_v1|`, `|e_v2|`, px.
+    pub max_pixel_error_px: f64,
+    /// Largest `|e_v3| = |ln(z1 / z1*)|`.
+    pub max_depth_log_error: f64,
+    /// Largest rotation angle, degrees.
+    pub max_rotation_error_deg: f64,
+    /// Largest translation error, m (`None`: not checked).
+    pub max_translation_error_m: Option<f64>,
+}
+
+impl Criteria {
+    /// Ideal measurement: `0.01 px`, `1e-5`, `0.001 deg`. Pixels: `0.1 px`, `5e-4`,
+    /// `0.05 deg` and `0.5 mm` per metre of desired distance.
+    pub fn for_measure(measure: Measure, desired_distance: f64) -> Self {
+        match measure {
+            Measure::Ideal => Self {
+                max_pixel_error_px: 0.01,
+                max_depth_log_error: 1e-5,
+                max_rotation_error_deg: 1e-3,
+                max_translation_error_m: None,
+            },
+            Measure::Pixels => Self {
+                max_pixel_error_px: 0.1,
+                max_depth_log_error: 5e-4,
+                max_rotation_error_deg: 0.05,
+                max_translation_error_m: Some(5e-4 * desired_distance),
+            },
+        }
+    }
+
+    /// Does a frame meet every criterion?
+    pub fn met(&self, r: &FrameRecord) -> bool {
+        r.ev_true[0].abs() <= self.max_pixel_error_px
+            && r.ev_true[1].abs() <= self.max_pixel_error_px
+            && r.ev_true[2].abs() <= self.max_depth_log_error
+            && r.rot_err_deg <= self.max_rotation_error_deg
+            && self.max_translation_error_m.is_none_or(|m| r.trans_err_m <= m)
+    }
+}
+
+/// Mean per-stage time, ms.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct StageMs {
+    /// Target.
+    pub detect: Option<f64>,
+    /// Vanishing points.
+    pub vanishing: Option<f64>,
+    /// Signals.
+    pub signals: Option<f64>,
+    /// Controller.
+    pub control: Option<f64>,
+    /// Renderer.
+    pub render: Option<f64>,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller name.
+    pub controller: String,
+    /// `ideal` or `pixels`.
+    pub measure: Measure,
+    /// See the module documentation.
+    pub converged: bool,
+    /// How `converged` is defined, in words.
+    pub converged_definition: String,
+    /// The thresholds.
+    pub criteria: Criteria,
+    /// Frames run.
+    pub frames: usize,
+    /// Frames per second.
+    pub fps: f64,
+    /// First frame from which every criterion holds to the end.
+    pub frames_to_converge: Option<usize>,
+    /// Largest distance of a true point from its desired position, px (median, last second).
+    pub final_pixel_error_px: f64,
+    /// True rotation error, degrees (median, last second).
+    pub final_rotation_error_deg: f64,
+    /// True translation error, m (median, last second).
+    pub final_translation_error_m: f64,
+    /// `|e_v3|` (median, last second).
+    pub final_depth_log_error: f64,
+    /// Largest commanded `|v_c|`, m/s.
+    pub max_speed_m_s: f64,
+    /// Largest commanded `|w_c|`, degrees/s.
+    pub max_rate_deg_s: f64,
+    /// Frames with a zero twist held for lack of valid signals.
+    pub lost_frames: usize,
+    /// Frames per signals status.
+    pub status_counts: BTreeMap<String, usize>,
+    /// Frames per command status (`ok`, `saturated`, `hold`).
+    pub command_counts: BTreeMap<String, usize>,
+    /// Length of the camera's path, m.
+    pub path_length_m: f64,
+    /// Straight-line distance from the start to the desired pose, m.
+    pub straight_line_m: f64,
+    /// Largest distance of a true point outside the image over the run, px (0: always in view).
+    pub max_outside_px: f64,
+    /// Frames with a true point outside the image.
+    pub frames_outside: usize,
+    /// Mean time per stage, ms.
+    pub mean_ms: StageMs,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+impl Summary {
+    /// From a run's records.
+    pub fn from_records(spec: &RunSpec, _camera: &TrueCamera, records: &[FrameRecord]) -> Self {
+        let s = &spec.scenario;
+        let c = &spec.criteria;
+        let mut frames_to_converge = None;
+        for (k, r) in records.iter().enumerate().rev() {
+            if c.met(r) {
+                frames_to_converge = Some(k);
+            } else {
+                break;
+            }
+        }
+        let last = (s.fps.round() as usize).clamp(1, records.len().max(1));
+        let tail = &records[records.len().saturating_sub(last)..];
+        let med = |f: &dyn Fn(&FrameRecord) -> f64| median(tail.iter().map(f).collect());
+        let mut status_counts = BTreeMap::new();
+        let mut command_counts = BTreeMap::new();
+        for r in records {
+            *status_counts.entry(r.status.to_string()).or_insert(0) += 1;
+            *command_counts.entry(r.command.to_string()).or_insert(0) += 1;
+        }
+        let path_length_m = records
+            .windows(2)
+            .map(|w| (w[1].camera_in_desired - w[0].camera_in_desired).norm())
+            .sum();
+        let mean = |f: &dyn Fn(&FrameRecord) -> Option<f64>| {
+            let v: Vec<f64> = records.iter().filter_map(f).collect();
+            (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+        };
+        let norm3 = |a: &[f64]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        Summary {
+            scenario: s.name.clone(),
+            controller: spec.controller.name().to_string(),
+            measure: spec.measure,
+            converged: frames_to_converge.is_some(),
+            converged_definition: "from frames_to_converge to the end of the run, every frame meets every \
+                                   criterion on the true errors (|e_v1|, |e_v2| of O_1 in px, |e_v3|, rotation \
+                                   angle, translation when set)"
+                .into(),
+            criteria: *c,
+            frames: records.len(),
+            fps: s.fps,
+            frames_to_converge,
+            final_pixel_error_px: med(&|r| r.point_err_px),
+            final_rotation_error_deg: med(&|r| r.rot_err_deg),
+            final_translation_error_m: med(&|r| r.trans_err_m),
+            final_depth_log_error: med(&|r| r.ev_true[2].abs()),
+            max_speed_m_s: records.iter().map(|r| norm3(&r.twist[..3])).fold(0.0, f64::max),
+            max_rate_deg_s: records
+                .iter()
+                .map(|r| norm3(&r.twist[3..]).to_degrees())
+                .fold(0.0, f64::max),
+            lost_frames: records.iter().filter(|r| r.command == "hold").count(),
+            status_counts,
+            command_counts,
+            path_length_m,
+            straight_line_m: records.first().map(|r| r.camera_in_desired.norm()).unwrap_or(0.0),
+            max_outside_px: records.iter().map(|r| r.outside_px).fold(0.0, f64::max),
+            frames_outside: records.iter().filter(|r| r.outside_px > 0.0).count(),
+            mean_ms: StageMs {
+                detect: mean(&|r| r.times.detect),
+                vanishing: mean(&|r| r.times.vanishing),
+                signals: mean(&|r| r.times.signals),
+                control: mean(&|r| r.times.control),
+                render: mean(&|r| r.times.render),
+            },
+        }
+    }
+}

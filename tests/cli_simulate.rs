@@ -1,0 +1,101 @@
+//! `avs simulate` through the binary.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn avs() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_avs"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn no_panic(out: &std::process::Output) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
+}
+
+/// The columns the closed-loop issue requires, in this order, at the start of `log.csv`.
+const REQUIRED: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,alpha1_meas,alpha1_true,\
+ev1,ev2,ev3,vx,vy,vz,wx,wy,wz,eta_hat_norm,phi_hat_norm,V_w,V_v,u1,v1,u2,v2,u3,v3,u4,v4,\
+ms_detect,ms_vp,ms_signals,ms_control,ms_render";
+
+#[test]
+fn ideal_simulation_writes_the_log_and_the_summary() {
+    let dir = temp_dir("simulate-ideal");
+    let out = avs()
+        .args(["simulate", "--measure", "ideal", "--scenario", "rot90-z", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    no_panic(&out);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("converged at frame"), "{stdout}");
+    let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    let mut lines = log.lines();
+    let header = lines.next().unwrap();
+    assert!(header.starts_with(REQUIRED), "{header}");
+    let n_cols = header.split(',').count();
+    let rows: Vec<&str> = lines.collect();
+    assert_eq!(rows.len(), 360, "12 s at 30 frames/s");
+    // The reason column is quoted free text; every other field is a number or empty.
+    let first: Vec<&str> = rows[0].split(',').collect();
+    assert_eq!(first.len(), n_cols);
+    assert_eq!(first[2], "valid");
+    let v_w: Vec<f64> = rows
+        .iter()
+        .map(|r| r.split(',').nth(20).unwrap().parse().unwrap())
+        .collect();
+    // V_w = theta^2 / 2 + the eta~ terms, which need not vanish: it falls and never rises.
+    assert!(v_w.windows(2).all(|w| w[1] <= w[0] * (1.0 + 1e-12)), "V_w rose");
+    assert!(v_w.last().unwrap() < &(0.5 * v_w[0]), "V_w did not fall");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    for key in [
+        "scenario",
+        "controller",
+        "measure",
+        "converged",
+        "frames",
+        "frames_to_converge",
+        "final_pixel_error_px",
+        "final_rotation_error_deg",
+        "final_translation_error_m",
+        "max_speed_m_s",
+        "max_rate_deg_s",
+        "lost_frames",
+        "status_counts",
+    ] {
+        assert!(summary.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(summary["scenario"], "rot90-z");
+    assert_eq!(summary["controller"], "adaptive");
+    assert_eq!(summary["measure"], "ideal");
+    assert_eq!(summary["converged"], true);
+    assert!(summary["final_rotation_error_deg"].as_f64().unwrap() < 1e-3);
+    assert!(summary["max_rate_deg_s"].as_f64().unwrap() <= 90.0 + 1e-9, "saturation");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unknown_controller_and_scenario_are_clear_errors() {
+    let out = avs()
+        .args(["simulate", "--controller", "pid", "--measure", "ideal"])
+        .output()
+        .unwrap();
+    no_panic(&out);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown controller 'pid'"));
+    let out = avs()
+        .args(["simulate", "--scenario", "nowhere.toml", "--measure", "ideal"])
+        .output()
+        .unwrap();
+    no_panic(&out);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere.toml"));
+}
