@@ -23,6 +23,8 @@ pub mod closed_loop;
 pub mod control;
 pub mod edge;
 pub mod geometry;
+pub mod overlay;
+pub mod pipeline;
 pub mod scenario;
 pub mod signals;
 pub mod sim;

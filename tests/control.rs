@@ -9,7 +9,11 @@ use avs::control::regressors::{self, RegressorPoint};
 use avs::control::ControllerKind;
 use avs::geometry::{so3, Intrinsics, Mat3, Vec3};
 use avs::scenario::Scenario;
+use avs::signals::ServoPoint;
 use avs::sim::ControllerTruth;
+
+/// The servo point of the closed loop's default signals.
+const SERVO: ServoPoint = ServoPoint::Center;
 use rand::{Rng, SeedableRng};
 
 /// The right-hand sides of (33) computed directly from `A`, `z1*` and the signals, with
@@ -131,7 +135,7 @@ fn random_trial(rng: &mut rand_pcg::Pcg64, duration: f64) -> Scenario {
 fn run(s: Scenario, controller: ControllerKind) -> (Summary, Vec<FrameRecord>) {
     let spec = RunSpec::new(s, controller, Measure::Ideal);
     let mut records = Vec::new();
-    let summary = closed_loop::run(&spec, &mut |r| {
+    let summary = closed_loop::run(&spec, &mut |r: &FrameRecord| {
         records.push(r.clone());
         Ok(())
     })
@@ -178,17 +182,21 @@ fn lyapunov_steps(s: &Scenario, records: &[FrameRecord]) -> Vec<LyapunovStep> {
         .iter()
         .map(|r| Truth::new(&camera, &world, &r.camera_from_desired))
         .collect();
-    let ct = ControllerTruth::new(&k, truths[0].desired_depths[0]);
+    let ct = ControllerTruth::new(&k, truths[0].servo(SERVO).desired_depth);
     let b3 = k.b()[2];
     let sc = cond.scale;
     // Conditioned e_v' and p_1' of a truth.
-    let ev = |t: &Truth| Vec3::new(t.e_v[0] / sc, t.e_v[1] / sc, t.e_v[2]);
+    let ev = |t: &Truth| {
+        let e = t.servo(SERVO).e_v;
+        Vec3::new(e[0] / sc, e[1] / sc, e[2])
+    };
     let point = |t: &Truth| {
-        let p = cond.point(&t.points[0]);
+        let servo = t.servo(SERVO);
+        let p = cond.point(&servo.point);
         RegressorPoint {
             u: p[0],
             v: p[1],
-            alpha: t.alpha[0],
+            alpha: servo.alpha,
         }
     };
     // dE_v/dt = sum_i e_i (c_i de_i/dt) with c_i de_i/dt = Y_i phi_i - alpha_1 v_ci (32).
@@ -212,7 +220,7 @@ fn lyapunov_steps(s: &Scenario, records: &[FrameRecord]) -> Vec<LyapunovStep> {
         let jump_v = quad(&regressors::y1(&p, v[1], v[2], &w), &gains.phi1_update, e[0])
             + quad(&regressors::y2(&p, v[2], &w), &gains.phi2_update, e[1])
             + quad(&regressors::y3(&p, &w), &gains.phi3_update, e[2]);
-        let sig = ideal::signals(t0);
+        let sig = ideal::signals(t0, SERVO);
         let u_c = cond.apply(&sig.u_bar.unwrap());
         let th = u_c * (sig.theta_bar.unwrap() / u_c.norm());
         let g = gains.eta_update;
@@ -332,7 +340,7 @@ fn zero_error_gives_zero_twist_for_every_controller() {
     let truth = Truth::new(&camera, &world, &Pose::identity());
     for kind in ControllerKind::ALL {
         let mut c = build(kind, &ControllerParams::default(), camera.width, camera.height);
-        let cmd = c.command(&ideal::signals(&truth), 1.0 / 30.0);
+        let cmd = c.command(&ideal::signals(&truth, SERVO), 1.0 / 30.0);
         assert!(
             cmd.twist.v.norm() < 1e-12 && cmd.twist.w.norm() < 1e-12,
             "{kind}: {:?}",
@@ -348,7 +356,7 @@ fn adaptive_with_zero_estimates_turns_about_a_u_not_u() {
     // A pure rotation: x_f = 0.
     let pose = Pose::from_rotation_vector(Vec3::new(0.3, -0.5, 0.4), Vec3::zeros());
     let truth = Truth::new(&camera, &world, &pose);
-    let signals = ideal::signals(&truth);
+    let signals = ideal::signals(&truth, SERVO);
     let gains = avs::control::AdaptiveGains {
         rotation: [1.5, 1.0, 0.5],
         translation: [0.7, 0.8, 0.9],
@@ -371,8 +379,9 @@ fn adaptive_with_zero_estimates_turns_about_a_u_not_u() {
     let angle = u_bar.angle(&truth.axis).to_degrees();
     assert!(angle > 5.0, "S A u and u only {angle} degrees apart");
     // With phi^ = 0, (39) is v_i = gamma_{6+i} e_vi' / alpha_1.
-    let ev = Vec3::new(truth.e_v[0] / s.scale, truth.e_v[1] / s.scale, truth.e_v[2]);
-    let v = Vec3::new(0.7 * ev[0], 0.8 * ev[1], 0.9 * ev[2]) / truth.alpha[0];
+    let servo = truth.servo(SERVO);
+    let ev = Vec3::new(servo.e_v[0] / s.scale, servo.e_v[1] / s.scale, servo.e_v[2]);
+    let v = Vec3::new(0.7 * ev[0], 0.8 * ev[1], 0.9 * ev[2]) / servo.alpha;
     assert!((cmd.twist.v - v).norm() < 1e-12, "{:?} vs {v:?}", cmd.twist.v);
 }
 
@@ -381,7 +390,7 @@ fn adaptive_estimates_take_one_euler_step_of_38_and_40_and_frozen_ones_do_not() 
     let (camera, world) = default_world();
     let pose = Pose::from_rotation_vector(Vec3::new(0.2, -0.3, 0.6), Vec3::new(0.05, -0.04, 0.1));
     let truth = Truth::new(&camera, &world, &pose);
-    let signals = ideal::signals(&truth);
+    let signals = ideal::signals(&truth, SERVO);
     let gains = avs::control::AdaptiveGains::default();
     let dt = 0.02;
     let mut c = Adaptive::new(gains.clone(), no_limits(), camera.width, camera.height);
@@ -396,19 +405,20 @@ fn adaptive_estimates_take_one_euler_step_of_38_and_40_and_frozen_ones_do_not() 
     for i in 0..3 {
         assert!((st.eta_hat[i] - eta[i]).abs() < 1e-15, "eta {i}");
     }
-    let p = s.point(&truth.points[0]);
+    let servo = truth.servo(SERVO);
+    let p = s.point(&servo.point);
     let point = RegressorPoint {
         u: p[0],
         v: p[1],
-        alpha: truth.alpha[0],
+        alpha: servo.alpha,
     };
     let y3 = regressors::y3(&point, &w);
-    let ev3 = truth.e_v[2];
+    let ev3 = servo.e_v[2];
     for i in 0..5 {
         assert!((st.phi3_hat[i] - dt * gains.phi3_update[i] * y3[i] * ev3).abs() < 1e-15);
     }
     let y1 = regressors::y1(&point, cmd.twist.v[1], cmd.twist.v[2], &w);
-    let ev1 = truth.e_v[0] / s.scale;
+    let ev1 = servo.e_v[0] / s.scale;
     for i in 0..15 {
         assert!((st.phi1_hat[i] - dt * gains.phi1_update[i] * y1[i] * ev1).abs() < 1e-15);
     }
@@ -445,7 +455,7 @@ fn ibvs_with_the_true_calibration_is_the_textbook_law() {
     let pose = Pose::from_rotation_vector(Vec3::new(0.1, -0.2, 0.3), Vec3::new(0.05, -0.03, 0.15));
     let truth = Truth::new(&camera, &world, &pose);
     let mut c = Ibvs::new(true_baseline(&camera, 1.0), no_limits(), camera.width, camera.height);
-    let cmd = c.command(&ideal::signals(&truth), 1.0 / 30.0);
+    let cmd = c.command(&ideal::signals(&truth, SERVO), 1.0 / 30.0);
     // Reference: L from the true normalized points and depths, e = x - x*, v = -lambda L^+ e.
     let (x, xs) = (normalized(&camera, &truth), {
         let k = camera.true_intrinsics().inverse_matrix();
@@ -506,16 +516,16 @@ fn two_half_d_with_the_true_calibration_is_the_textbook_law() {
     let truth = Truth::new(&camera, &world, &pose);
     let lambda = 0.8;
     let mut c = TwoHalfD::new(true_baseline(&camera, 1.0), no_limits(), camera.width, camera.height);
-    let cmd = c.command(&ideal::signals(&truth), 1.0 / 30.0);
+    let cmd = c.command(&ideal::signals(&truth, SERVO), 1.0 / 30.0);
     // w = lambda theta u of the true R.
     let theta_u = so3::log(&pose.rotation);
     assert!((cmd.twist.w - theta_u * lambda).norm() < 1e-9, "{:?}", cmd.twist.w);
     // d/dt e_v = -lambda e_v and d/dt theta u = -lambda theta u (finite difference).
     let ev = |t: &Truth| {
-        let m = normalized(&camera, t)[0];
+        let servo = t.servo(SERVO);
         let k = camera.true_intrinsics().inverse_matrix();
-        let ms = k * t.desired_points[0].to_homogeneous();
-        Vec3::new(m[0] - ms[0], m[1] - ms[1], (t.depths[0] / t.desired_depths[0]).ln())
+        let (m, ms) = (k * servo.point.to_homogeneous(), k * servo.desired.to_homogeneous());
+        Vec3::new(m[0] - ms[0], m[1] - ms[1], servo.e_v[2])
     };
     let h = 1e-5;
     let next = se3::integrate_twist(&pose, &cmd.twist, h);
@@ -534,7 +544,7 @@ fn invalid_signals_give_a_zero_twist_with_a_reason() {
         &world,
         &Pose::from_rotation_vector(Vec3::new(0.0, 0.0, 0.3), Vec3::zeros()),
     );
-    let mut signals = ideal::signals(&truth);
+    let mut signals = ideal::signals(&truth, SERVO);
     signals.status = avs::signals::Status::NoTarget;
     signals.points = None;
     signals.g_n = None;

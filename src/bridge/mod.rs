@@ -3,6 +3,7 @@
 
 pub mod aruco;
 pub mod blobs;
+pub mod draw;
 pub mod homography;
 pub mod lines;
 

@@ -1,8 +1,9 @@
 //! `avs simulate`: the closed loop of a scenario, with `log.csv` and `summary.json`.
 
 use anyhow::Context;
-use avs::closed_loop::{self, FrameRecord, Measure, RunSpec, Summary, LOG_HEADER};
+use avs::closed_loop::{self, plots, FrameRecord, Measure, Observer, RunSpec, Summary, LOG_HEADER};
 use avs::control::ControllerKind;
+use avs::overlay::Overlay;
 use avs::scenario::Scenario;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,6 +26,16 @@ pub struct SimulateArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Write an overlay video (frame, points, line families, errors, twist); `.avi` is
+    /// MJPG, other extensions mp4v. Pixel measurement only.
+    #[arg(long)]
+    pub video: Option<PathBuf>,
+    /// Save every rendered frame as `frames/frame_NNNNN.png` in the output folder.
+    #[arg(long)]
+    pub save_frames: bool,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 fn parse_controller(s: &str) -> Result<ControllerKind, String> {
@@ -50,35 +61,138 @@ pub fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes the log as it goes, and the frames and video when asked.
+struct Outputs {
+    log: std::io::BufWriter<std::fs::File>,
+    log_path: PathBuf,
+    records: Vec<FrameRecord>,
+    frames_dir: Option<PathBuf>,
+    video: Option<(PathBuf, Option<avs::bridge::draw::VideoSink>)>,
+    fps: f64,
+    progress: Option<indicatif::ProgressBar>,
+}
+
+impl Observer for Outputs {
+    fn record(&mut self, r: &FrameRecord) -> Result<(), String> {
+        writeln!(self.log, "{}", r.csv_row())
+            .and_then(|_| self.log.flush())
+            .map_err(|e| format!("cannot write {}: {e}", self.log_path.display()))?;
+        self.records.push(r.clone());
+        if let Some(p) = &self.progress {
+            p.inc(1);
+            p.set_message(format!(
+                "{} | {:.3} px, {:.3} deg",
+                r.status, r.point_err_px, r.rot_err_deg
+            ));
+        }
+        Ok(())
+    }
+
+    fn wants_frames(&self) -> bool {
+        self.frames_dir.is_some() || self.video.is_some()
+    }
+
+    fn frame(&mut self, index: usize, image: &image::GrayImage, overlay: &Overlay) -> Result<(), String> {
+        if let Some(dir) = &self.frames_dir {
+            let path = dir.join(format!("frame_{index:05}.png"));
+            image
+                .save(&path)
+                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+        }
+        if let Some((path, sink)) = &mut self.video {
+            let annotated = avs::bridge::draw::annotate(image, overlay).map_err(|e| e.to_string())?;
+            if sink.is_none() {
+                *sink = Some(
+                    avs::bridge::draw::VideoSink::create(path, image.width(), image.height(), self.fps)
+                        .map_err(|e| format!("{}: {e}", path.display()))?,
+                );
+            }
+            if let Some(sink) = sink {
+                sink.write(&annotated).map_err(|e| format!("{}: {e}", path.display()))?;
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Run `avs simulate`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let mut scenario = Scenario::load(&args.scenario)?;
     if let Some(seed) = args.seed {
         scenario.seed = seed;
     }
+    if args.measure == Measure::Ideal && (args.video.is_some() || args.save_frames) {
+        anyhow::bail!("--video and --save-frames need rendered frames: use --measure pixels");
+    }
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/simulate").join(&scenario.name));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let frames_dir = if args.save_frames {
+        let d = out.join("frames");
+        std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
+        Some(d)
+    } else {
+        None
+    };
     let log_path = out.join("log.csv");
     let file = std::fs::File::create(&log_path).with_context(|| format!("cannot write {}", log_path.display()))?;
     let mut log = std::io::BufWriter::new(file);
     writeln!(log, "{LOG_HEADER}").with_context(|| format!("cannot write {}", log_path.display()))?;
+    let frames = scenario.frames();
+    let fps = scenario.fps;
     let spec = RunSpec::new(scenario, args.controller, args.measure);
-    let started = std::time::Instant::now();
-    let mut observer = |r: &FrameRecord| -> Result<(), String> {
-        writeln!(log, "{}", r.csv_row())
-            .and_then(|_| log.flush())
-            .map_err(|e| format!("cannot write {}: {e}", log_path.display()))
+    let progress = (!args.quiet).then(|| {
+        let bar =
+            indicatif::ProgressBar::with_draw_target(Some(frames as u64), indicatif::ProgressDrawTarget::stderr());
+        if let Ok(style) =
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} frames  {msg}")
+        {
+            bar.set_style(style);
+        }
+        bar
+    });
+    let mut outputs = Outputs {
+        log,
+        log_path: log_path.clone(),
+        records: Vec::with_capacity(frames),
+        frames_dir,
+        video: args.video.clone().map(|p| (p, None)),
+        fps,
+        progress,
     };
-    let summary = closed_loop::run(&spec, &mut observer)?;
+    let started = std::time::Instant::now();
+    let result = closed_loop::run(&spec, &mut outputs);
+    if let Some(p) = &outputs.progress {
+        p.finish_and_clear();
+    }
+    let summary = result?;
+    let mut written = vec![log_path.clone()];
+    if let Some((path, Some(sink))) = outputs.video.take() {
+        sink.finish().map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        written.push(path);
+    }
     let summary_path = out.join("summary.json");
     write_atomic(&summary_path, &(serde_json::to_string_pretty(&summary)? + "\n"))?;
+    written.push(summary_path);
+    match plots::write_all(&out, &outputs.records, &summary) {
+        Ok(files) => written.extend(files),
+        // The run's data are written; a plot that fails is reported, not fatal.
+        Err(e) => eprintln!("avs: warning: plots: {e}"),
+    }
     // stdout may be a closed pipe (`| head`): the outputs are written, so say it if we can.
     let mut stdout = std::io::stdout().lock();
-    let _ = print_summary(&mut stdout, &summary, started.elapsed().as_secs_f64())
-        .and_then(|_| writeln!(stdout, "wrote {} and {}", log_path.display(), summary_path.display()));
+    let _ = print_summary(&mut stdout, &summary, started.elapsed().as_secs_f64()).and_then(|_| {
+        writeln!(stdout, "wrote:")?;
+        for w in &written {
+            writeln!(stdout, "  {}", w.display())?;
+        }
+        if let Some(d) = &outputs.frames_dir {
+            writeln!(stdout, "  {}/frame_*.png", d.display())?;
+        }
+        Ok(())
+    });
     Ok(())
 }
 
@@ -106,5 +220,16 @@ fn print_summary(out: &mut impl Write, s: &Summary, seconds: f64) -> std::io::Re
         s.max_rate_deg_s,
         s.lost_frames,
         s.max_outside_px
+    )?;
+    let m = &s.mean_ms;
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.2}"));
+    writeln!(
+        out,
+        "mean ms per frame: render {}, detect {}, vanishing {}, signals {}, control {}",
+        f(m.render),
+        f(m.detect),
+        f(m.vanishing),
+        f(m.signals),
+        f(m.control)
     )
 }

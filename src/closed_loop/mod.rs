@@ -10,6 +10,7 @@
 //! made, so nothing is lost when a run is interrupted; the [`Summary`] (`summary.json`)
 //! follows at the end. Convergence is judged on the truth ([`Criteria`]).
 
+pub mod plots;
 mod record;
 mod summary;
 
@@ -18,6 +19,9 @@ pub use summary::{Criteria, Summary};
 
 use crate::control::{self, Controller, ControllerKind, ControllerParams};
 use crate::geometry::{se3, Pose};
+use crate::overlay::Overlay;
+pub use crate::pipeline::StageTimes;
+use crate::pipeline::{self, FrameOutput, Pipeline};
 use crate::scenario::Scenario;
 use crate::signals::Signals;
 use crate::sim::{ideal, lyapunov, TrueCamera, Truth, World};
@@ -49,27 +53,12 @@ pub enum RunError {
     /// The scenario's world cannot be built.
     #[error("scenario '{0}': {1}")]
     World(String, String),
-    /// The measurement is not available.
-    #[error("{0}")]
-    Unsupported(String),
+    /// The desired view could not be taught from its rendered image.
+    #[error("scenario '{0}': {1}")]
+    Teach(String, String),
     /// The observer failed (e.g. the log could not be written).
     #[error("{0}")]
     Observer(String),
-}
-
-/// Milliseconds spent per stage in a frame (`None`: the stage did not run).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StageTimes {
-    /// Target detection and tracking.
-    pub detect: Option<f64>,
-    /// Vanishing points and `R_bar`.
-    pub vanishing: Option<f64>,
-    /// Homography and signals.
-    pub signals: Option<f64>,
-    /// The controller.
-    pub control: Option<f64>,
-    /// Rendering.
-    pub render: Option<f64>,
 }
 
 /// One closed-loop run.
@@ -85,35 +74,79 @@ pub struct RunSpec {
     pub params: ControllerParams,
     /// Convergence criteria (by default [`Criteria::for_measure`]).
     pub criteria: Criteria,
+    /// The point of `e_v` (the pipeline's default unless set).
+    pub servo_point: crate::signals::ServoPoint,
 }
 
 impl RunSpec {
     /// The scenario's own parameters and the default criteria.
     pub fn new(scenario: Scenario, controller: ControllerKind, measure: Measure) -> Self {
         let params = scenario.controller_params();
-        let criteria = Criteria::for_measure(measure, scenario.desired.distance_m);
+        let criteria = Criteria::for_measure(measure, scenario.desired.distance_m, scenario.fps);
         Self {
             scenario,
             controller,
             measure,
             params,
             criteria,
+            servo_point: crate::signals::ServoPoint::default(),
         }
     }
 }
 
+/// What is measured each frame: the oracle, or rendered pixels through the chain.
+enum Measurement {
+    Ideal,
+    Pixels {
+        pipeline: Box<Pipeline>,
+        params: crate::sim::RenderParams,
+    },
+}
+
+/// What a run reports to as it goes: every frame's record, and (if it asks, on pixel
+/// measurement) every rendered frame with its overlay.
+pub trait Observer {
+    /// A frame's record, as soon as it is made.
+    fn record(&mut self, record: &FrameRecord) -> Result<(), String>;
+    /// Whether [`Observer::frame`] is wanted (rendering the overlay costs time).
+    fn wants_frames(&self) -> bool {
+        false
+    }
+    /// A rendered frame and what to draw on it.
+    fn frame(&mut self, _index: usize, _image: &image::GrayImage, _overlay: &Overlay) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+impl<F: FnMut(&FrameRecord) -> Result<(), String>> Observer for F {
+    fn record(&mut self, record: &FrameRecord) -> Result<(), String> {
+        self(record)
+    }
+}
+
 /// Run the loop; `observer` receives every frame's record as soon as it is made.
-pub fn run(spec: &RunSpec, observer: &mut dyn FnMut(&FrameRecord) -> Result<(), String>) -> Result<Summary, RunError> {
+pub fn run(spec: &RunSpec, observer: &mut dyn Observer) -> Result<Summary, RunError> {
     let scenario = &spec.scenario;
     let world = scenario
         .world()
         .map_err(|e| RunError::World(scenario.name.clone(), e.to_string()))?;
     let camera = scenario.true_camera();
-    if spec.measure == Measure::Pixels {
-        return Err(RunError::Unsupported(
-            "pixel measurement is not available in this build; use --measure ideal".into(),
-        ));
-    }
+    let mut measurement = match spec.measure {
+        Measure::Ideal => Measurement::Ideal,
+        Measure::Pixels => {
+            // Teach the desired view from its own rendered image (frame index 0 of the noise).
+            let params = scenario.render_params();
+            let desired = crate::sim::render(&world, &camera, &world.desired_from_world, &params, 0);
+            let mut stages = pipeline::Params::default();
+            stages.signals.servo_point = spec.servo_point;
+            let (pipeline, _) = Pipeline::teach(&desired, scenario.target_model(), stages)
+                .map_err(|e| RunError::Teach(scenario.name.clone(), e.to_string()))?;
+            Measurement::Pixels {
+                pipeline: Box::new(pipeline),
+                params,
+            }
+        }
+    };
     let mut controller = control::build(spec.controller, &spec.params, camera.width, camera.height);
     let dt = 1.0 / scenario.fps;
     let mut camera_from_desired = scenario.initial_desired_from_camera().inverse();
@@ -125,31 +158,58 @@ pub fn run(spec: &RunSpec, observer: &mut dyn FnMut(&FrameRecord) -> Result<(), 
             &camera,
             &world,
             &mut camera_from_desired,
+            &mut measurement,
             controller.as_mut(),
             spec,
-        );
-        observer(&record).map_err(RunError::Observer)?;
+            observer,
+        )?;
+        observer.record(&record).map_err(RunError::Observer)?;
         records.push(record);
     }
-    Ok(Summary::from_records(spec, &camera, &records))
+    Ok(Summary::from_records(spec, &camera, &world, &records))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn step(
     frame: usize,
     dt: f64,
     camera: &TrueCamera,
     world: &World,
     camera_from_desired: &mut Pose,
+    measurement: &mut Measurement,
     controller: &mut dyn Controller,
     spec: &RunSpec,
-) -> FrameRecord {
+    observer: &mut dyn Observer,
+) -> Result<FrameRecord, RunError> {
     let truth = Truth::new(camera, world, camera_from_desired);
-    let signals: Signals = ideal::signals(&truth);
-    let times = StageTimes::default();
+    let mut vanishing = None;
+    let mut shown: Option<(image::GrayImage, FrameOutput)> = None;
+    let (signals, mut times): (Signals, StageTimes) = match measurement {
+        Measurement::Ideal => (ideal::signals(&truth, spec.servo_point), StageTimes::default()),
+        Measurement::Pixels { pipeline, params } => {
+            let t0 = Instant::now();
+            let camera_from_world = *camera_from_desired * world.desired_from_world;
+            let image = crate::sim::render(world, camera, &camera_from_world, params, frame as u64 + 1);
+            let render_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let out = pipeline.process(&image);
+            vanishing = out.vanishing.as_ref().map(vanishing_summary);
+            let result = (
+                out.signals.clone(),
+                StageTimes {
+                    render: Some(render_ms),
+                    ..out.times
+                },
+            );
+            if observer.wants_frames() {
+                shown = Some((image, out));
+            }
+            result
+        }
+    };
     // The Lyapunov values of this frame, with the estimates the command is computed from.
     let (v_w, v_v) = match controller.adaptive_state() {
         Some(state) => {
-            let (a, b) = lyapunov::values(&truth, camera, state, &spec.params.adaptive);
+            let (a, b) = lyapunov::values(&truth, spec.servo_point, camera, state, &spec.params.adaptive);
             (Some(a), Some(b))
         }
         None => (None, None),
@@ -157,11 +217,13 @@ fn step(
     let estimates = controller.adaptive_state().map(|s| (s.eta_norm(), s.phi_norm()));
     let t0 = Instant::now();
     let command = controller.command(&signals, dt);
-    let times = StageTimes {
-        control: Some(t0.elapsed().as_secs_f64() * 1e3),
-        ..times
-    };
-    let record = FrameRecord::new(
+    times.control = Some(t0.elapsed().as_secs_f64() * 1e3);
+    if let (Some((image, out)), Measurement::Pixels { pipeline, .. }) = (&shown, &*measurement) {
+        let conditioning = pipeline.vanishing_reference().map(|r| r.conditioning);
+        let overlay = Overlay::from_frame(out, pipeline.desired_points(), conditioning.as_ref(), &command);
+        observer.frame(frame, image, &overlay).map_err(RunError::Observer)?;
+    }
+    let mut record = FrameRecord::new(
         frame,
         frame as f64 * dt,
         &truth,
@@ -171,7 +233,22 @@ fn step(
         (v_w, v_v),
         times,
         camera,
+        spec.servo_point,
     );
+    record.vanishing = vanishing;
     *camera_from_desired = se3::integrate_twist(camera_from_desired, &command.twist, dt);
-    record
+    Ok(record)
+}
+
+/// `(mode, matched families, tracked)` of a vanishing-stage result.
+pub fn vanishing_summary(v: &crate::vanishing::FrameResult) -> (&'static str, usize, bool) {
+    let mode = match &v.estimate {
+        Ok(e) => match e.mode {
+            crate::vanishing::Mode::Paper => "a",
+            crate::vanishing::Mode::Plane => "b",
+            crate::vanishing::Mode::Single => "c",
+        },
+        Err(_) => "",
+    };
+    (mode, v.pairs().len(), v.tracked)
 }

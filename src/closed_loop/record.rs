@@ -10,7 +10,7 @@ use crate::sim::{TrueCamera, Truth};
 pub const LOG_HEADER: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,\
 alpha1_meas,alpha1_true,ev1,ev2,ev3,vx,vy,vz,wx,wy,wz,eta_hat_norm,phi_hat_norm,V_w,V_v,\
 u1,v1,u2,v2,u3,v3,u4,v4,ms_detect,ms_vp,ms_signals,ms_control,ms_render,\
-command,reason,ev1_true,ev2_true,ev3_true,point_err_px,outside_px,cam_x,cam_y,cam_z,cam_rx,cam_ry,cam_rz";
+command,reason,ev1_true,ev2_true,ev3_true,point_err_px,outside_px,cam_x,cam_y,cam_z,cam_rx,cam_ry,cam_rz,vp_mode,vp_matched,vp_tracked";
 
 /// One frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -29,7 +29,7 @@ pub struct FrameRecord {
     pub theta_meas_deg: Option<f64>,
     /// True `theta`, degrees.
     pub theta_true_deg: f64,
-    /// Measured `alpha_1`.
+    /// Measured `alpha_1` (of the servo point `O_1`, as `e_v`).
     pub alpha1_meas: Option<f64>,
     /// True `alpha_1`.
     pub alpha1_true: f64,
@@ -61,10 +61,15 @@ pub struct FrameRecord {
     pub camera_in_desired: Vec3,
     /// The true pose `(R, x_f)` of this frame.
     pub camera_from_desired: Pose,
+    /// The true points `p_1..p_4` (not logged; for the plots).
+    pub true_points: [PixelPoint; 4],
+    /// The vanishing stage: the mode of `R_bar` (`a`, `b`, `c`; empty without one), the
+    /// number of matched families and whether they were tracked (pixel measurement only).
+    pub vanishing: Option<(&'static str, usize, bool)>,
 }
 
 impl FrameRecord {
-    /// Assemble a frame's record.
+    /// Assemble a frame's record (the vanishing stage's part is set by the caller).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         frame: usize,
@@ -76,7 +81,9 @@ impl FrameRecord {
         (v_w, v_v): (Option<f64>, Option<f64>),
         times: StageTimes,
         camera: &TrueCamera,
+        servo_point: crate::signals::ServoPoint,
     ) -> Self {
+        let servo = truth.servo(servo_point);
         let x_f = truth.camera_from_desired.translation;
         let points = signals
             .points
@@ -114,8 +121,8 @@ impl FrameRecord {
             rot_err_deg: so3::angle_axis(&truth.camera_from_desired.rotation).theta.to_degrees(),
             theta_meas_deg: signals.theta_bar.map(f64::to_degrees),
             theta_true_deg: truth.theta.to_degrees(),
-            alpha1_meas: signals.alpha.map(|a| a[0]),
-            alpha1_true: truth.alpha[0],
+            alpha1_meas: signals.servo_alpha,
+            alpha1_true: servo.alpha,
             ev_meas: signals.e_v,
             twist: [tw.v[0], tw.v[1], tw.v[2], tw.w[0], tw.w[1], tw.w[2]],
             estimates,
@@ -125,11 +132,13 @@ impl FrameRecord {
             times,
             command: command.status.label(),
             reason,
-            ev_true: truth.e_v,
+            ev_true: servo.e_v,
             point_err_px: point_err,
             outside_px: outside,
             camera_in_desired: truth.camera_from_desired.inverse().translation,
             camera_from_desired: truth.camera_from_desired,
+            true_points: truth.points,
+            vanishing: None,
         }
     }
 
@@ -175,6 +184,12 @@ impl FrameRecord {
         // Orientation of F in F*, as a rotation vector in degrees.
         let rv = so3::log(&self.camera_from_desired.rotation.transpose());
         f.extend(rv.iter().map(|x| x.to_degrees().to_string()));
+        match self.vanishing {
+            Some((mode, matched, tracked)) => {
+                f.extend([mode.to_string(), matched.to_string(), (tracked as u8).to_string()]);
+            }
+            None => f.extend([String::new(), String::new(), String::new()]),
+        }
         f.join(",")
     }
 }

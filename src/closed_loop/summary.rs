@@ -1,12 +1,14 @@
 //! The end-of-run summary (`summary.json`) and the convergence criteria.
 //!
 //! **Converged** means: from some frame `k` to the end of the run, every frame meets every
-//! criterion on the *true* errors (`|e_v1|, |e_v2|` of `O_1` in pixels, `|e_v3|`, the rotation
-//! angle, and, when set, the translation); `frames_to_converge` is the first such `k`.
+//! criterion on the *true* errors (`|e_v1|, |e_v2|` of the servo point `O_1` in pixels,
+//! `|e_v3|`, the rotation angle, and, when set, the translation), each error taken as its
+//! median over the `window_frames` frames ending there (one frame on ideal measurement, one
+//! second on pixels); `frames_to_converge` is the first such `k`.
 //! Final errors are medians over the last second of the run.
 
 use super::{FrameRecord, Measure, RunSpec};
-use crate::sim::TrueCamera;
+use crate::sim::{TrueCamera, World};
 use std::collections::BTreeMap;
 
 /// Thresholds on the true errors.
@@ -20,35 +22,46 @@ pub struct Criteria {
     pub max_rotation_error_deg: f64,
     /// Largest translation error, m (`None`: not checked).
     pub max_translation_error_m: Option<f64>,
+    /// The criteria apply to the median over this many frames ending at each frame
+    /// (1: every frame itself; on pixels one second, so that one noisy frame at the end does
+    /// not undo a convergence).
+    pub window_frames: usize,
 }
 
 impl Criteria {
     /// Ideal measurement: `0.01 px`, `1e-5`, `0.001 deg`. Pixels: `0.1 px`, `5e-4`,
     /// `0.05 deg` and `0.5 mm` per metre of desired distance.
-    pub fn for_measure(measure: Measure, desired_distance: f64) -> Self {
+    pub fn for_measure(measure: Measure, desired_distance: f64, fps: f64) -> Self {
         match measure {
             Measure::Ideal => Self {
                 max_pixel_error_px: 0.01,
                 max_depth_log_error: 1e-5,
                 max_rotation_error_deg: 1e-3,
                 max_translation_error_m: None,
+                window_frames: 1,
             },
             Measure::Pixels => Self {
                 max_pixel_error_px: 0.1,
                 max_depth_log_error: 5e-4,
                 max_rotation_error_deg: 0.05,
                 max_translation_error_m: Some(5e-4 * desired_distance),
+                window_frames: (fps.round() as usize).max(1),
             },
         }
     }
 
-    /// Does a frame meet every criterion?
-    pub fn met(&self, r: &FrameRecord) -> bool {
-        r.ev_true[0].abs() <= self.max_pixel_error_px
-            && r.ev_true[1].abs() <= self.max_pixel_error_px
-            && r.ev_true[2].abs() <= self.max_depth_log_error
-            && r.rot_err_deg <= self.max_rotation_error_deg
-            && self.max_translation_error_m.is_none_or(|m| r.trans_err_m <= m)
+    /// Does the window of frames ending with the last of `frames` meet every criterion
+    /// (each error's median over the window)?
+    pub fn met(&self, frames: &[FrameRecord]) -> bool {
+        let window = &frames[frames.len().saturating_sub(self.window_frames.max(1))..];
+        let med = |f: &dyn Fn(&FrameRecord) -> f64| median(window.iter().map(f).collect());
+        med(&|r| r.ev_true[0].abs()) <= self.max_pixel_error_px
+            && med(&|r| r.ev_true[1].abs()) <= self.max_pixel_error_px
+            && med(&|r| r.ev_true[2].abs()) <= self.max_depth_log_error
+            && med(&|r| r.rot_err_deg) <= self.max_rotation_error_deg
+            && self
+                .max_translation_error_m
+                .is_none_or(|m| med(&|r| r.trans_err_m) <= m)
     }
 }
 
@@ -116,6 +129,12 @@ pub struct Summary {
     pub frames_outside: usize,
     /// Mean time per stage, ms.
     pub mean_ms: StageMs,
+    /// The desired points `p_1*..p_4*`, px.
+    pub desired_points: [[f64; 2]; 4],
+    /// The target's points `O_1..O_4` in the desired frame `F*`, m.
+    pub target_in_desired_m: [[f64; 3]; 4],
+    /// Image size, px.
+    pub image_size: [u32; 2],
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -133,12 +152,18 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 impl Summary {
     /// From a run's records.
-    pub fn from_records(spec: &RunSpec, _camera: &TrueCamera, records: &[FrameRecord]) -> Self {
+    pub fn from_records(spec: &RunSpec, camera: &TrueCamera, world: &World, records: &[FrameRecord]) -> Self {
+        let truth = crate::sim::Truth::new(camera, world, &crate::geometry::Pose::identity());
+        let desired_points = truth.desired_points.map(|p| [p.u, p.v]);
+        let target_in_desired_m = world.target_points_in_world.map(|o| {
+            let m = world.desired_from_world.transform_point(&o);
+            [m[0], m[1], m[2]]
+        });
         let s = &spec.scenario;
         let c = &spec.criteria;
         let mut frames_to_converge = None;
-        for (k, r) in records.iter().enumerate().rev() {
-            if c.met(r) {
+        for k in (0..records.len()).rev() {
+            if c.met(&records[..=k]) {
                 frames_to_converge = Some(k);
             } else {
                 break;
@@ -168,8 +193,9 @@ impl Summary {
             measure: spec.measure,
             converged: frames_to_converge.is_some(),
             converged_definition: "from frames_to_converge to the end of the run, every frame meets every \
-                                   criterion on the true errors (|e_v1|, |e_v2| of O_1 in px, |e_v3|, rotation \
-                                   angle, translation when set)"
+                                   criterion on the true errors (|e_v1|, |e_v2| of the servo point O_1 in px, \
+                                   |e_v3|, rotation angle, translation when set), each the median over the \
+                                   window_frames frames ending at that frame"
                 .into(),
             criteria: *c,
             frames: records.len(),
@@ -198,6 +224,9 @@ impl Summary {
                 control: mean(&|r| r.times.control),
                 render: mean(&|r| r.times.render),
             },
+            desired_points,
+            target_in_desired_m,
+            image_size: [camera.width, camera.height],
         }
     }
 }

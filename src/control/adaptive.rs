@@ -6,7 +6,8 @@
 //! for it unchanged, and the regressors stay of order one (in raw pixels `u^2 w2` is about
 //! 1e5 times `w2` and the update laws would be stiff at 30 Hz). Consequently `R_bar' =
 //! S R_bar S^-1`, `u_bar' ~ S u_bar`, `e_v' = [(u1 - u1*) / s, (v1 - v1*) / s, -ln alpha_1]`
-//! (with `s` the width), and the unknown constants are those of `A'` (see
+//! (with `s` the width; `O_1` is the signals' servo point, the target's centre by
+//! default), and the unknown constants are those of `A'` (see
 //! [`crate::sim::ControllerTruth`]).
 //!
 //! **Rotation (37)-(38)**, in this order, with `e = theta_bar u_bar'` (`u_bar'` unit, signed
@@ -70,9 +71,9 @@ pub struct AdaptiveGains {
 impl Default for AdaptiveGains {
     fn default() -> Self {
         Self {
-            rotation: [1.5, 1.5, 1.5],
+            rotation: [1.0, 1.0, 1.5],
             eta_update: [1.0, 1.0, 1.0],
-            translation: [1.5, 1.5, 1.5],
+            translation: [3.0, 3.0, 2.0],
             phi1_update: [1.0; 15],
             phi2_update: [1.0; 13],
             phi3_update: [1.0; 5],
@@ -177,12 +178,11 @@ impl Adaptive {
             signals.theta_bar.ok_or_else(missing)?,
             signals.u_bar.ok_or_else(missing)?,
         );
-        let (e_v, alpha) = (signals.e_v.ok_or_else(missing)?, signals.alpha.ok_or_else(missing)?);
-        let p1 = signals
-            .points
-            .as_ref()
-            .and_then(|p| p.first().copied())
-            .ok_or_else(missing)?;
+        let (e_v, alpha) = (
+            signals.e_v.ok_or_else(missing)?,
+            signals.servo_alpha.ok_or_else(missing)?,
+        );
+        let p1 = signals.servo_point.ok_or_else(missing)?;
         let s = &self.state.conditioning;
         // u_bar' = S u_bar / |S u_bar|: S has a positive determinant, so the sign test of
         // servo-math §2.4 carries over.
@@ -197,7 +197,7 @@ impl Adaptive {
         let point = RegressorPoint {
             u: p[0],
             v: p[1],
-            alpha: alpha[0],
+            alpha,
         };
         let finite = e.iter().chain(e_v.iter()).all(|x| x.is_finite()) && point.alpha > 0.0;
         if !(finite && point.u.is_finite() && point.v.is_finite() && point.alpha.is_finite()) {

@@ -3,7 +3,9 @@
 //! `H_hat = A_hat^-1 G_n A_hat`, translation on the extended image coordinates of `O_1`.
 //!
 //! Features: `theta u` of the decomposed `R_hat` (`camera_from_desired`), and
-//! `e_v = [x1 - x1*, y1 - y1*, ln(Z1 / Z1*)]` with `x = A_hat^-1 p`, `Z1/Z1* = (H_hat m1*)_3`.
+//! `e_v = [x1 - x1*, y1 - y1*, ln(Z1 / Z1*)]` with `x = A_hat^-1 p`, `Z1/Z1* = (H_hat m1*)_3`,
+//! for the signals' servo point `O_1` (the target's centre by default, as for the adaptive
+//! law), `Z_hat1* = Z_hat* / (n_hat*^T m1*)`.
 //! With `d/dt m = -v - w x m` (paper (29)):
 //!
 //! ```text
@@ -54,7 +56,7 @@ impl Controller for TwoHalfD {
     }
 
     fn command(&mut self, signals: &Signals, _dt: f64) -> Command {
-        let (Some(current), Some(g_n)) = (signals.points.as_ref(), signals.g_n) else {
+        let (Some(_), Some(g_n)) = (signals.points.as_ref(), signals.g_n) else {
             return Command::hold(format!("no target homography: {:?}", signals.status));
         };
         let stale = self.plane.as_ref().is_none_or(|(d, _)| *d != signals.desired_points);
@@ -83,8 +85,12 @@ impl Controller for TwoHalfD {
         let rotation: Mat3 = best.rotation;
         let lambda = self.params.gain;
         let w = so3::log(&rotation) * lambda;
-        let m1 = self.nominal.normalized(&current[0]);
-        let ms1 = plane.desired_normalized[0];
+        // O_1 is the signals' servo point (the target's centre by default).
+        let (Some(p1), Some(q1)) = (signals.servo_point, signals.desired_servo_point) else {
+            return Command::hold("no servo point");
+        };
+        let m1 = self.nominal.normalized(&p1);
+        let ms1 = self.nominal.normalized(&q1);
         let ratio = (h * ms1)[2];
         if !(ratio > 0.0 && ratio.is_finite()) {
             return Command::hold("the depth ratio of O_1 is not positive");
@@ -93,7 +99,7 @@ impl Controller for TwoHalfD {
         let e_v = Vec3::new(x - ms1[0], y - ms1[1], ratio.ln());
         let l_vw = Mat3::new(x * y, -(1.0 + x * x), y, 1.0 + y * y, -x * y, -x, -y, x, 0.0);
         let m_inv = Mat3::new(1.0, 0.0, x, 0.0, 1.0, y, 0.0, 0.0, 1.0);
-        let z1 = ratio * plane.desired_depths[0];
+        let z1 = ratio * self.params.desired_depth / plane.normal.dot(&ms1);
         let v = m_inv * (e_v * lambda + l_vw * w) * z1;
         self.saturation.apply(v, w)
     }

@@ -7,7 +7,8 @@
 //!                         symmetric transfer error when there are more
 //!  G_n, R_bar -> g33      closest rank-one fit of g33 G_n - R_bar
 //!  g33, G_n   -> alpha_i  = 1 / (g33 (G_n p_i*)_3), all positive
-//!             -> e_v      = [u1 - u1*, v1 - v1*, -ln alpha_1],  theta_bar u_bar
+//!             -> e_v      = [u1 - u1*, v1 - v1*, -ln alpha_1] of the servo point
+//!                         (the target's centre by default, or O_1),  theta_bar u_bar
 //! ```
 //!
 //! **Why `g33` is a rank-one fit.** `G - R_bar = A x_h n*^T A^-1` has rank one
@@ -24,12 +25,44 @@ mod homography;
 
 pub use homography::{fit_homography, symmetric_transfer_rms};
 
-use crate::geometry::{Mat3, PixelPoint, Vec3};
+use crate::geometry::{Conditioning, Mat3, PixelPoint, Vec3};
 use crate::vanishing::RotationSurrogate;
+
+/// The point `O_1` whose image and depth ratio form `e_v` (paper footnote 2: any point of
+/// the target plane will do, the same physical point in both images).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ServoPoint {
+    /// The target's first point, as the paper writes it.
+    First,
+    /// The centre of the target square, imaged at the meeting point of the diagonals
+    /// `(p1 x p3) x (p2 x p4)` (a projective invariant, exact from the four points). The
+    /// default: it stays near the image centre when the camera turns about its optical axis,
+    /// where a corner sweeps a circle that the translation law would chase.
+    #[default]
+    Center,
+}
+
+impl ServoPoint {
+    /// The image of the servo point from the four target points (labelled around the square).
+    pub fn locate(&self, points: &[PixelPoint]) -> Option<PixelPoint> {
+        match self {
+            ServoPoint::First => points.first().copied(),
+            ServoPoint::Center => {
+                let h = |k: usize| points.get(k).map(|p| p.to_homogeneous());
+                let (p1, p2, p3, p4) = (h(0)?, h(1)?, h(2)?, h(3)?);
+                let c = p1.cross(&p3).cross(&p2.cross(&p4));
+                (c[2].abs() > 1e-12 * c.norm()).then(|| PixelPoint::new(c[0] / c[2], c[1] / c[2]))
+            }
+        }
+    }
+}
 
 /// Tunable parameters of the stage.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params {
+    /// The point of `e_v`.
+    pub servo_point: ServoPoint,
     /// Gauss-Newton iterations refining `G_n` when there are more than four points.
     pub refine_iterations: usize,
     /// Largest relative rank-one residual `sqrt(f(g33)) / |g33 G_n|_F` accepted.
@@ -41,6 +74,7 @@ pub struct Params {
 impl Default for Params {
     fn default() -> Self {
         Self {
+            servo_point: ServoPoint::default(),
             refine_iterations: 10,
             max_rank_one_residual: 0.05,
             max_transfer_rms: 2.0,
@@ -115,7 +149,13 @@ pub struct Signals {
     pub g33: Option<f64>,
     /// `alpha_i = z_i* / z_i` for the first four points.
     pub alpha: Option<[f64; 4]>,
-    /// `e_v = [u1 - u1*, v1 - v1*, -ln alpha_1]` (pixels, pixels, log).
+    /// The servo point `O_1` ([`ServoPoint`]) in the current image.
+    pub servo_point: Option<PixelPoint>,
+    /// The servo point in the desired image.
+    pub desired_servo_point: Option<PixelPoint>,
+    /// Its depth ratio `alpha_1 = z_1* / z_1`.
+    pub servo_alpha: Option<f64>,
+    /// `e_v = [u1 - u1*, v1 - v1*, -ln alpha_1]` of the servo point (pixels, pixels, log).
     pub e_v: Option<Vec3>,
     /// Quality figures.
     pub quality: Quality,
@@ -185,6 +225,18 @@ pub fn compute(
     rotation: Result<&RotationSurrogate, String>,
     params: &Params,
 ) -> Signals {
+    compute_with_homography(desired, current, None, rotation, params)
+}
+
+/// [`compute`] with `G_n` already fitted by [`fit_homography`] on the same points (the
+/// per-frame pipeline fits it once for the vanishing stage and this one); `None` fits it.
+pub fn compute_with_homography(
+    desired: &[PixelPoint],
+    current: Option<&[PixelPoint]>,
+    precomputed: Option<Result<Mat3, String>>,
+    rotation: Result<&RotationSurrogate, String>,
+    params: &Params,
+) -> Signals {
     let mut out = Signals {
         status: Status::Valid,
         points: None,
@@ -196,6 +248,9 @@ pub fn compute(
         theta_u: None,
         g33: None,
         alpha: None,
+        servo_point: None,
+        desired_servo_point: params.servo_point.locate(desired),
+        servo_alpha: None,
         e_v: None,
         quality: Quality::default(),
     };
@@ -214,7 +269,11 @@ pub fn compute(
         out.status = Status::NoTarget;
         return out;
     };
-    let g_n = match fit_homography(desired, current, params.refine_iterations) {
+    let g_n = match precomputed {
+        Some(g) => g,
+        None => fit_homography(desired, current, params.refine_iterations),
+    };
+    let g_n = match g_n {
         Ok(g) => g,
         Err(why) => {
             out.status = Status::DegenerateTarget(why);
@@ -229,7 +288,11 @@ pub fn compute(
     }
     out.g_n = Some(g_n);
     out.points = Some(current.to_vec());
-    let (p1, q1) = (current[0], desired[0]);
+    out.servo_point = params.servo_point.locate(current);
+    let (Some(p1), Some(q1)) = (out.servo_point, out.desired_servo_point) else {
+        out.status = Status::DegenerateTarget("the servo point cannot be located".into());
+        return out;
+    };
     let Some(r_bar) = out.r_bar else {
         out.status = Status::NoRotation(match rotation {
             Err(why) => why,
@@ -237,7 +300,12 @@ pub fn compute(
         });
         return out;
     };
-    let Some((g33, residual)) = g33_rank_one(&g_n, &r_bar) else {
+    // In conditioned pixels (image centre at the origin, scale of order one; the scalar
+    // g33 of G = g33 G_n is the same under a similarity) the nine entries weigh alike; in
+    // raw pixels the third column, hundreds of times larger, would decide the fit alone.
+    let s = Conditioning::for_points(desired);
+    let to_c = |m: &Mat3| s.matrix() * m * s.inverse_matrix();
+    let Some((g33, residual)) = g33_rank_one(&to_c(&g_n), &to_c(&r_bar)) else {
         out.status = Status::NotRankOne(f64::INFINITY);
         return out;
     };
@@ -256,8 +324,14 @@ pub fn compute(
         out.status = Status::DepthNotPositive;
         return out;
     }
+    let servo_alpha = 1.0 / (g33 * (g_n * q1.to_homogeneous())[2]);
+    if !(servo_alpha > 0.0 && servo_alpha.is_finite()) {
+        out.status = Status::DepthNotPositive;
+        return out;
+    }
     out.g33 = Some(g33);
     out.alpha = Some(alpha);
-    out.e_v = Some(Vec3::new(p1.u - q1.u, p1.v - q1.v, -alpha[0].ln()));
+    out.servo_alpha = Some(servo_alpha);
+    out.e_v = Some(Vec3::new(p1.u - q1.u, p1.v - q1.v, -servo_alpha.ln()));
     out
 }

@@ -4,13 +4,14 @@
 //! the controller sees the same conventions either way.
 
 use super::Truth;
-use crate::signals::{Quality, Signals, Status};
+use crate::signals::{Quality, ServoPoint, Signals, Status};
 use crate::vanishing::RotationSurrogate;
 
-/// The signals of a frame with perfect measurement.
-pub fn signals(truth: &Truth) -> Signals {
+/// The signals of a frame with perfect measurement, `e_v` on the given servo point.
+pub fn signals(truth: &Truth, servo_point: ServoPoint) -> Signals {
     let rotation = RotationSurrogate::from_r_bar(truth.r_bar, 0.0);
-    let in_front = truth.depths.iter().all(|z| *z > 0.0);
+    let in_front = truth.depths.iter().all(|z| *z > 0.0) && truth.center.1 > 0.0;
+    let servo = truth.servo(servo_point);
     Signals {
         status: if in_front {
             Status::Valid
@@ -26,7 +27,10 @@ pub fn signals(truth: &Truth) -> Signals {
         theta_u: Some(rotation.theta_u()),
         g33: Some(truth.g33),
         alpha: in_front.then_some(truth.alpha),
-        e_v: in_front.then_some(truth.e_v),
+        servo_point: in_front.then_some(servo.point),
+        desired_servo_point: Some(servo.desired),
+        servo_alpha: in_front.then_some(servo.alpha),
+        e_v: in_front.then_some(servo.e_v),
         quality: Quality {
             rotation_defect: Some(0.0),
             rank_one_residual: Some(0.0),

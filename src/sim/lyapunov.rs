@@ -1,6 +1,6 @@
 //! The Lyapunov functions of the paper's proof, (46) and (52), from the truth: they need
 //! `A` (through `A' = S A`, the intrinsics of the controller's conditioned pixels) and
-//! `z1*`, which only the simulator knows.
+//! `z1*`, which only the simulator knows. `O_1` is the servo point of the signals.
 //!
 //! ```text
 //!   V_w = theta^2 / 2 + b3' / (2 g4) eta~1^2 + eta~2^2 / (2 g5) + eta~3^2 / (2 g6)      (46)
@@ -14,6 +14,7 @@
 use super::{ControllerTruth, TrueCamera, Truth};
 use crate::control::{AdaptiveGains, AdaptiveState};
 use crate::geometry::{Conditioning, Intrinsics};
+use crate::signals::ServoPoint;
 
 /// `A' = S A`: the true intrinsics in the controller's conditioned pixels.
 pub fn conditioned_intrinsics(camera: &TrueCamera, conditioning: &Conditioning) -> Intrinsics {
@@ -22,9 +23,16 @@ pub fn conditioned_intrinsics(camera: &TrueCamera, conditioning: &Conditioning) 
 }
 
 /// `(V_w, V_v)` for the controller's estimates at this frame.
-pub fn values(truth: &Truth, camera: &TrueCamera, state: &AdaptiveState, gains: &AdaptiveGains) -> (f64, f64) {
+pub fn values(
+    truth: &Truth,
+    servo_point: ServoPoint,
+    camera: &TrueCamera,
+    state: &AdaptiveState,
+    gains: &AdaptiveGains,
+) -> (f64, f64) {
     let k = conditioned_intrinsics(camera, &state.conditioning);
-    let z1 = truth.desired_depths[0];
+    let servo = truth.servo(servo_point);
+    let z1 = servo.desired_depth;
     let ct = ControllerTruth::new(&k, z1);
     let b3 = k.b()[2];
     let eta = [0, 1, 2].map(|i| ct.eta[i] - state.eta_hat[i]);
@@ -33,7 +41,7 @@ pub fn values(truth: &Truth, camera: &TrueCamera, state: &AdaptiveState, gains: 
         + eta[1] * eta[1] / (2.0 * gains.eta_update[1])
         + eta[2] * eta[2] / (2.0 * gains.eta_update[2]);
     let s = state.conditioning.scale;
-    let (e1, e2, e3) = (truth.e_v[0] / s, truth.e_v[1] / s, truth.e_v[2]);
+    let (e1, e2, e3) = (servo.e_v[0] / s, servo.e_v[1] / s, servo.e_v[2]);
     let weighted = |phi: &[f64], hat: &[f64], gamma: &[f64]| -> f64 {
         phi.iter()
             .zip(hat)

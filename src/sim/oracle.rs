@@ -3,6 +3,7 @@
 
 use super::{TrueCamera, World};
 use crate::geometry::{so3, HomogeneousPixel, Intrinsics, Mat3, PixelPoint, Pose, Vec3};
+pub use crate::signals::ServoPoint;
 
 /// Ground truth of one frame.
 #[derive(Debug, Clone)]
@@ -39,8 +40,12 @@ pub struct Truth {
     pub desired_depths: [f64; 4],
     /// Depth ratios `alpha_i = z_i* / z_i` (8).
     pub alpha: [f64; 4],
-    /// `e_v = [u1 - u1*, v1 - v1*, ln z1 - ln z1*]` (24)-(25).
+    /// `e_v = [u1 - u1*, v1 - v1*, ln z1 - ln z1*]` (24)-(25) of `O_1`.
     pub e_v: Vec3,
+    /// The target's centre (the world origin) in the current image, its depth `z_c`.
+    pub center: (PixelPoint, f64),
+    /// The same in the desired image, `z_c*`.
+    pub desired_center: (PixelPoint, f64),
     /// Vanishing points of the world's line families in the current image, in family order.
     pub vanishing_points: Vec<HomogeneousPixel>,
     /// The same in the desired image.
@@ -69,6 +74,8 @@ impl Truth {
         let points = points_in_camera.map(|m| k.project(&m));
         let desired_points = points_in_desired.map(|m| k.project(&m));
         let alpha = [0, 1, 2, 3].map(|i| desired_depths[i] / depths[i]);
+        let center_in_desired = world.desired_from_world.transform_point(&Vec3::zeros());
+        let center_in_camera = camera_from_desired.transform_point(&center_in_desired);
         let aa = so3::angle_axis(&r);
         let desired_from_world = world.desired_from_world;
         let camera_from_world = *camera_from_desired * desired_from_world;
@@ -97,6 +104,8 @@ impl Truth {
                 points[0].v - desired_points[0].v,
                 -alpha[0].ln(),
             ),
+            center: (k.project(&center_in_camera), center_in_camera[2]),
+            desired_center: (k.project(&center_in_desired), center_in_desired[2]),
             vanishing_points: world
                 .families
                 .iter()
@@ -107,6 +116,48 @@ impl Truth {
                 .iter()
                 .map(|f| vp(&desired_from_world, &f.direction_in_world))
                 .collect(),
+        }
+    }
+}
+
+/// The truth of the servo point `O_1` of `e_v` (see [`ServoPoint`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoTruth {
+    /// Current image.
+    pub point: PixelPoint,
+    /// Desired image.
+    pub desired: PixelPoint,
+    /// `alpha_1 = z_1* / z_1`.
+    pub alpha: f64,
+    /// `z_1*`.
+    pub desired_depth: f64,
+    /// `e_v = [u1 - u1*, v1 - v1*, ln z1 - ln z1*]`.
+    pub e_v: Vec3,
+}
+
+impl Truth {
+    /// The servo point's truth.
+    pub fn servo(&self, kind: ServoPoint) -> ServoTruth {
+        let (point, desired, z, z_star) = match kind {
+            ServoPoint::First => (
+                self.points[0],
+                self.desired_points[0],
+                self.depths[0],
+                self.desired_depths[0],
+            ),
+            ServoPoint::Center => (
+                self.center.0,
+                self.desired_center.0,
+                self.center.1,
+                self.desired_center.1,
+            ),
+        };
+        ServoTruth {
+            point,
+            desired,
+            alpha: z_star / z,
+            desired_depth: z_star,
+            e_v: Vec3::new(point.u - desired.u, point.v - desired.v, (z / z_star).ln()),
         }
     }
 }

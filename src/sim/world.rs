@@ -159,6 +159,10 @@ pub enum Layout {
     Plate,
     /// Target on a large flat wall of stripes and distractor blobs (steep views, clutter).
     Wall,
+    /// Target on a large wall standing on a floor tiled at an angle to the wall, nothing
+    /// else (an open room corner): two off-plane families, the tile edges; nothing hides the
+    /// target from above or from the sides.
+    Floor,
 }
 
 /// What the world builder needs.
@@ -513,6 +517,45 @@ impl World {
                 Pattern::stripes(jitter(0.09, 0.3), angle, a, b),
                 clutter(8, 0.07),
             ));
+        }
+        if spec.layout == Layout::Floor {
+            let g = |x: f64| x as Albedo;
+            let wall = g(jitter(0.6, 0.2));
+            let floor_y = jitter(plate_half + 0.015, 0.1);
+            // Tiles laid at an angle to the wall: both tile edge directions leave the
+            // target's plane, two off-plane families from one floor.
+            let tiles = jitter(30f64.to_radians(), 0.3);
+            // The wall: vertical stripes (in-plane edges, families x and y).
+            surfaces.push(rect(
+                "floor-wall",
+                Vec3::new(-3.0, -3.0, 0.003),
+                Vec3::new(3.0, floor_y, 0.003),
+                Pattern::stripes(jitter(0.12, 0.2), std::f64::consts::FRAC_PI_2, wall, wall * 0.8),
+                clutter(8, 0.12),
+            ));
+            let (e1, e2) = (
+                Vec3::new(tiles.cos(), 0.0, tiles.sin()),
+                Vec3::new(-tiles.sin(), 0.0, tiles.cos()),
+            );
+            surfaces.push(Surface {
+                name: "floor",
+                // Centred in front of the wall; the part behind it is hidden by the wall.
+                center: Vec3::new(0.0, floor_y, -2.0),
+                axes: [e1, e2],
+                half: [4.0, 4.0],
+                pattern: Pattern::Checker {
+                    size: jitter(0.1, 0.2),
+                    a: g(jitter(0.75, 0.1)),
+                    b: g(jitter(0.3, 0.2)),
+                },
+                clutter: None,
+            });
+            for (name, d) in [("floor-a", e1), ("floor-b", e2)] {
+                families.push(LineFamily {
+                    name: name.into(),
+                    direction_in_world: d,
+                });
+            }
         }
         if spec.layout == Layout::Alcove {
             let w = jitter(plate_half + 0.045, 0.15);

@@ -8,6 +8,9 @@
 //!   `R_bar` by mode (b); a seed survives if `R_bar` is a conjugate rotation, and it is
 //!   scored by how many other desired points `R_bar v*` then finds (and, among equals, by
 //!   the normalized residual).
+//! * **One off-plane direction** (no labelling of two off-plane points explains the frame):
+//!   mode (c) candidates from each single pair; a lone candidate, or the one nearest the
+//!   last frame's `R_bar`, labels it.
 //! * **Without the target** (no `G_n`): seeds of four pairs by mode (a), scored the same way.
 //! * **Continuity** is the tracker's business ([`super::Estimator`]): a tracked family
 //!   keeps its label, and labels are only searched again when tracking fails.
@@ -75,12 +78,63 @@ fn match_predictions(
     (count, residual)
 }
 
+/// Relative rotation angle between two conditioned conjugate rotations (radians).
+fn relative_angle(a: &Mat3, b: &Mat3) -> f64 {
+    a.try_inverse()
+        .map(|ai| ((ai * b).trace() - 1.0) / 2.0)
+        .map_or(f64::INFINITY, |c| c.clamp(-1.0, 1.0).acos())
+}
+
+/// A prior for mode (c): an `R_bar'` and how far (radians) a chosen root may be from it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    /// The last frame's `R_bar'` (conditioned), or the identity at the start.
+    pub rotation: Mat3,
+    /// Largest relative rotation angle of the chosen root, radians.
+    pub tolerance: f64,
+    /// Whether it is a measured `R_bar` (the last frame's) rather than the identity
+    /// assumed at the start: only a measured one may also choose between labellings.
+    pub measured: bool,
+}
+
+/// Mode (c)'s choice among candidate `R_bar'`: the only one, or, with a prior, the nearest
+/// if it is within the prior's tolerance, unless another is nearly as near (within twice
+/// the distance or 2 degrees more) and differs from it by more than 1 degree: two roots
+/// that close to each other are both nearly right, two far apart and equally plausible are
+/// a guess. `None`: ambiguous.
+fn choose_single<T: Clone + PartialEq>(candidates: &[(Mat3, T)], prior: Option<&Prior>) -> Option<(Mat3, T)> {
+    // The identity assumed at the start picks a root of one labelling, never a labelling.
+    if prior.is_none_or(|p| !p.measured) && candidates.iter().any(|c| c.1 != candidates[0].1) {
+        return None;
+    }
+    match prior {
+        None => (candidates.len() == 1).then(|| candidates[0].clone()),
+        Some(Prior {
+            rotation: p, tolerance, ..
+        }) => {
+            let mut scored: Vec<(f64, usize)> = candidates
+                .iter()
+                .enumerate()
+                .map(|(i, (r, _))| (relative_angle(p, r), i))
+                .collect();
+            scored.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let (best, i) = *scored.first()?;
+            let clear = scored.iter().skip(1).all(|&(next, j)| {
+                (next > 2.0 * best && next > best + 2f64.to_radians())
+                    || relative_angle(&candidates[i].0, &candidates[j].0) <= 1f64.to_radians()
+            });
+            (best <= *tolerance && clear).then(|| candidates[i].clone())
+        }
+    }
+}
+
 /// Labels (per reference family, the current family or `None`) from scratch.
 /// `g_n` is the target homography desired -> current in conditioned coordinates.
 pub fn correspond(
     reference: &Reference,
     current: &[Family],
     g_n: Option<&Mat3>,
+    prior: Option<&Prior>,
     params: &Params,
 ) -> Vec<Option<usize>> {
     let n_ref = reference.families.len();
@@ -205,6 +259,26 @@ pub fn correspond(
                     labels = l;
                 }
             }
+            // One off-plane direction only (a Manhattan room): mode (c) labels one pair,
+            // with the last R_bar to tell roots and labellings apart.
+            if off_ref.iter().all(|&r| labels[r].is_none()) {
+                let mut candidates: Vec<(Mat3, (usize, usize))> = Vec::new();
+                for &r in &off_ref {
+                    for &c in &off_cur {
+                        let p = pair(reference, current, r, c);
+                        for (gi, _) in
+                            rotation::single_pair_solutions(g, &l_star, &p, &desired_points, params.max_defect)
+                        {
+                            candidates.push((gi, (r, c)));
+                        }
+                    }
+                }
+                // Without a prior, several current off-plane points or reference ones make
+                // the labelling a guess: only a lone candidate is taken.
+                if let Some((_, (r, c))) = choose_single(&candidates, prior) {
+                    labels[r] = Some(c);
+                }
+            }
         }
         _ => {
             // Mode (a) seeds over the strongest few families (the count grows as n^4).
@@ -321,6 +395,7 @@ pub fn estimate(
     current: &[Family],
     labels: &[Option<usize>],
     g_n: Option<&Mat3>,
+    prior: Option<&Prior>,
     params: &Params,
 ) -> Result<Estimate, VanishingError> {
     let s = &reference.conditioning;
@@ -346,12 +421,27 @@ pub fn estimate(
         })),
         _ => None,
     };
+    // Mode (c) when exactly one off-plane pair is labelled (and mode (a) cannot run).
+    let single = match (g_n, reference.vanishing_line, off.as_slice()) {
+        (Some(g), Some(l), [p]) if all.len() < 4 => {
+            // The labels are given: the candidates differ only in their roots.
+            let candidates: Vec<(Mat3, ())> =
+                rotation::single_pair_solutions(g, &l, p, &desired_points, params.max_defect)
+                    .into_iter()
+                    .map(|(gi, _)| (gi, ()))
+                    .collect();
+            choose_single(&candidates, prior)
+                .and_then(|(gi, _)| RotationSurrogate::from_conditioned(&gi, s, params.max_defect).ok())
+        }
+        _ => None,
+    };
     let (paper_ok, paper_error) = split(Some(paper));
     let (plane_ok, plane_error) = split(plane);
-    let (rotation, mode) = match (plane_ok, paper_ok) {
-        (Some(r), _) => (r, Mode::Plane),
-        (None, Some(r)) => (r, Mode::Paper),
-        (None, None) => {
+    let (rotation, mode) = match (plane_ok, paper_ok, single) {
+        (Some(r), _, _) => (r, Mode::Plane),
+        (None, Some(r), _) => (r, Mode::Paper),
+        (None, None, Some(r)) => (r, Mode::Single),
+        (None, None, None) => {
             let worst = [plane_error, paper_error].into_iter().flatten().find(|e| {
                 matches!(
                     e,

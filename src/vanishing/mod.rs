@@ -98,6 +98,16 @@ pub struct Params {
     pub track_profiles: usize,
     /// Tracking: a family is followed while at least this fraction of its segments is found.
     pub track_keep: f64,
+    /// Tracking: detect from scratch at least every this many frames (0: never while
+    /// tracking succeeds).
+    pub redetect_every: usize,
+    /// Mode (c): a root is chosen by continuity only if it is this close to the last
+    /// frame's `R_bar` (relative rotation angle, degrees).
+    pub prior_tolerance: f64,
+    /// Mode (c): the last `R_bar` serves as the prior for this many frames.
+    pub prior_max_age: usize,
+    /// Mode (c) without a last `R_bar`: the identity is the prior, within this many degrees.
+    pub start_tolerance: f64,
 }
 
 impl Default for Params {
@@ -128,8 +138,12 @@ impl Default for Params {
             mode_agreement: 1.0,
             max_defect: 0.05,
             track_search: 4.0,
-            track_profiles: 8,
+            track_profiles: 24,
             track_keep: 0.5,
+            redetect_every: 10,
+            prior_tolerance: 10.0,
+            prior_max_age: 30,
+            start_tolerance: 60.0,
         }
     }
 }
@@ -267,6 +281,9 @@ pub enum Mode {
     Paper,
     /// (b): target homography and vanishing line plus two or more off-plane pairs.
     Plane,
+    /// (c): target homography and vanishing line, one off-plane pair and the
+    /// conjugate-rotation constraint (roots told apart by the last frame's `R_bar`).
+    Single,
 }
 
 /// What became of one reference family in this frame.

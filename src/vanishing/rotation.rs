@@ -15,6 +15,9 @@
 //!   `g33 [v]x G_n v* - (l*^T v*) [v]x x = 0`, linear in `(g33, x)`; two off-plane pairs
 //!   suffice (four equations for a ray in four unknowns, one to spare). In-plane pairs
 //!   (`l*^T v* = 0`) say nothing about `(g33, x)` and are left out.
+//! * **Mode (c), for one off-plane direction** ([`single_pair_solutions`]): one pair and
+//!   the conjugate-rotation constraint `tr R_bar = tr R_bar^-1`, with the last frame's
+//!   `R_bar` to choose among the roots.
 //!
 //! Either way a first solution with isotropic weights is followed by a second in which
 //! every pair's residual is whitened by its full (anisotropic) uncertainty in both images,
@@ -216,6 +219,99 @@ pub fn plane_solution(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<(Mat3
     solve(Some(&first))
 }
 
+/// Mode (c), for scenes with a single off-plane direction (a target on a wall of a
+/// Manhattan world: the receding lines are the only ones off its plane). One off-plane
+/// pair gives two of the four equations of mode (b); the other two come from `R_bar` being
+/// a conjugate rotation with unit determinant: its characteristic polynomial is
+/// `(l - 1)(l^2 - 2 cos(theta) l + 1)`, so `tr R_bar = tr R_bar^-1`. The pair leaves a
+/// pencil `q(phi) = cos(phi) n1 + sin(phi) n2` of `(g33, x)` (its null space), and
+/// `f(phi) = tr R(phi) - tr R(phi)^-1` with `R(phi) = G_inf(q) / cbrt(det G_inf(q))` is
+/// scanned over `[0, pi)` for roots, refined by bisection. Each root that is a conjugate
+/// rotation and physical is returned as `(G_inf, g33 G_n)` (both with `det G_inf = 1`).
+/// There may be several: the caller tells them apart (continuity with the last frame).
+pub fn single_pair_solutions(
+    g_n: &Mat3,
+    l_star: &Vec3,
+    pair: &Pair,
+    desired_points: &[Vec3],
+    max_defect: f64,
+) -> Vec<(Mat3, Mat3)> {
+    let g_n = g_n / g_n.norm();
+    let l_star = l_star.normalize();
+    let left = whitened_left(pair, None);
+    let c0 = left * (g_n * pair.desired);
+    let c = -left * l_star.dot(&pair.desired);
+    let mut normal = Matrix4::zeros();
+    for r in 0..2 {
+        let row = Vector4::new(c0[r], c[(r, 0)], c[(r, 1)], c[(r, 2)]);
+        normal += row * row.transpose();
+    }
+    let eig = normal.symmetric_eigen();
+    let mut order = [0usize, 1, 2, 3];
+    order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+    let largest = eig.eigenvalues[order[3]].max(0.0).sqrt();
+    // The pair must give two independent equations (an off-plane point, not at l*).
+    if !(eig.eigenvalues[order[2]].max(0.0).sqrt() > MIN_CONDITIONING * largest) {
+        return Vec::new();
+    }
+    let (n1, n2): (Vector4<f64>, Vector4<f64>) = (
+        eig.eigenvectors.column(order[0]).into_owned(),
+        eig.eigenvectors.column(order[1]).into_owned(),
+    );
+    let at = |phi: f64| {
+        let q = n1 * phi.cos() + n2 * phi.sin();
+        let g = g_n * q[0] - Vec3::new(q[1], q[2], q[3]) * l_star.transpose();
+        (q, g)
+    };
+    let f = |phi: f64| -> Option<f64> {
+        let (_, g) = at(phi);
+        let r = unit_determinant(&g)?;
+        let inv = r.try_inverse()?;
+        let v = r.trace() - inv.trace();
+        v.is_finite().then_some(v)
+    };
+    const STEPS: usize = 720;
+    let mut out: Vec<(Mat3, Mat3)> = Vec::new();
+    let mut previous: Option<(f64, f64)> = None;
+    for k in 0..=STEPS {
+        let phi = std::f64::consts::PI * k as f64 / STEPS as f64;
+        let value = f(phi);
+        if let (Some((p0, f0)), Some(f1)) = (previous, value) {
+            if f0 == 0.0 || f0.signum() != f1.signum() {
+                let (mut lo, mut hi, mut flo) = (p0, phi, f0);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    let Some(fm) = f(mid) else { break };
+                    if fm.signum() == flo.signum() {
+                        lo = mid;
+                        flo = fm;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                let root = 0.5 * (lo + hi);
+                let (q, g) = at(root);
+                // A sign change across a pole (det G_inf through zero) is not a root.
+                let Some(r) = unit_determinant(&g) else { continue };
+                let residual = f(root).unwrap_or(f64::INFINITY).abs();
+                if residual <= 1e-6 * (1.0 + r.norm()) && rotation_defect(&r) <= max_defect {
+                    let homography = g_n * q[0];
+                    if is_physical(&g, &homography, desired_points) {
+                        let k = g.determinant().cbrt();
+                        let (g, homography) = (g / k, homography / k);
+                        // phi = 0 and phi = pi are the same pencil point: one root, twice.
+                        if !out.iter().any(|(o, _)| (o - g).norm() <= 1e-9 * g.norm()) {
+                            out.push((g, homography));
+                        }
+                    }
+                }
+            }
+        }
+        previous = value.map(|v| (phi, v));
+    }
+    out
+}
+
 /// Depth ratios `alpha_i = 1 / (G p_i*)_3` of conditioned desired points under the
 /// conditioned homography `g` (the conditioning keeps third coordinates).
 pub fn depth_ratios(g: &Mat3, desired: &[Vec3]) -> Vec<f64> {
@@ -409,6 +505,65 @@ mod tests {
         assert!((est.theta_bar - aa.theta).abs() < 1e-9);
         let au = (a * aa.axis).normalize();
         assert!((est.u_bar - au).norm() < 1e-7, "{} vs {}", est.u_bar, au);
+    }
+
+    #[test]
+    fn one_off_plane_pair_and_the_rotation_constraint_recover_r_bar() {
+        use rand::{Rng, SeedableRng};
+        let s = Conditioning::for_image(640, 480);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        let mut counts = [0usize; 6];
+        for _ in 0..300 {
+            let f = rng.gen_range(300.0..1500.0);
+            let a = Mat3::new(
+                f,
+                rng.gen_range(-10.0..10.0),
+                rng.gen_range(200.0..440.0),
+                0.0,
+                f * rng.gen_range(0.9..1.1),
+                rng.gen_range(150.0..330.0),
+                0.0,
+                0.0,
+                1.0,
+            );
+            let a_inv = a.try_inverse().unwrap();
+            let mut r3 = |k: f64| Vec3::new(rng.gen_range(-k..k), rng.gen_range(-k..k), rng.gen_range(-k..k));
+            let r = so3::exp(&r3(1.2));
+            let x_h = r3(0.3);
+            // The target plane z = 1 in F* (normal e_z), points around its centre.
+            let n = Vec3::z();
+            let g_c = s.matrix() * a * (r + x_h * n.transpose()) * a_inv * s.inverse_matrix();
+            let l_star = (s.inverse_matrix().transpose() * a_inv.transpose() * n).normalize();
+            let desired: Vec<Vec3> = [(-0.1, -0.1), (0.1, -0.1), (0.1, 0.1), (-0.1, 0.1)]
+                .iter()
+                .map(|&(x, y)| s.matrix() * a * Vec3::new(x, y, 1.0))
+                .map(|p| p / p[2])
+                .collect();
+            let now: Vec<f64> = desired.iter().map(|p| (g_c * p)[2] / g_c[(2, 2)]).collect();
+            if (r + x_h * n.transpose()).determinant() <= 0.05 || now.iter().any(|z| *z <= 0.0) {
+                continue;
+            }
+            // The receding direction, off the plane.
+            let d = (Vec3::z() + r3(0.3)).normalize();
+            let sm = s.matrix();
+            let pair = Pair::isotropic(sm * a * d, sm * a * r * d, 1e-4);
+            let sols = single_pair_solutions(&(g_c * 2.5), &l_star, &pair, &desired, 1e-6);
+            let r_true = s.matrix() * a * r * a_inv * s.inverse_matrix();
+            let best = sols
+                .iter()
+                .map(|(g, _)| (g - r_true).norm())
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                best < 1e-6 * r_true.norm(),
+                "true R_bar not among {} solutions ({best})",
+                sols.len()
+            );
+            counts[sols.len().min(5)] += 1;
+        }
+        // Measured: unique in about 3 of 4 cases, else two or three roots.
+        println!("solutions per case (0..5+): {counts:?}");
+        assert!(counts.iter().sum::<usize>() > 150);
+        assert!(counts[1] > counts[2] + counts[3]);
     }
 
     #[test]

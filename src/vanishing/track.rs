@@ -6,12 +6,14 @@
 //! by searching its profiles within `track_search` px ([`super::segments::measure`]). A
 //! family that keeps at least `track_keep` of its segments keeps its label and gets its
 //! vanishing point refitted, provided it still meets the labelling's standards (its
-//! uncertainty at most `max_pair_sigma`, its fit consistent with its segments); otherwise,
-//! or if `R_bar` cannot be formed from the tracked families, the frame is processed from
-//! scratch. `track_keep` counts against the family's size when it was last detected, so a
+//! uncertainty at most `max_pair_sigma`, its fit consistent with its segments). If a
+//! family is lost, the frame is processed from scratch (families back in view are found
+//! again), and the tracked rest is used if that fails; if `R_bar` cannot be formed from the
+//! tracked families, the frame is processed from scratch. The last accepted `R_bar` is
+//! kept for `prior_max_age` frames as mode (c)'s prior. `track_keep` counts against the family's size when it was last detected, so a
 //! family cannot thin out frame by frame.
 
-use super::correspond::{correspond, estimate};
+use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
 use super::segments::{self, Segment};
 use super::{check_image, FamilyStatus, FrameResult, Params, Reference, VanishingError};
@@ -34,6 +36,11 @@ pub struct Estimator {
     reference: Reference,
     params: Params,
     last: Option<Tracked>,
+    /// The last accepted `R_bar'` (conditioned, measured) and how many frames ago: mode
+    /// (c)'s prior.
+    prior: Option<(Mat3, usize)>,
+    /// Frames tracked since the last detection.
+    tracked_frames: usize,
 }
 
 impl Estimator {
@@ -43,6 +50,8 @@ impl Estimator {
             reference,
             params,
             last: None,
+            prior: None,
+            tracked_frames: 0,
         }
     }
 
@@ -54,19 +63,52 @@ impl Estimator {
     /// Forget the last frame (the next one is processed from scratch).
     pub fn reset(&mut self) {
         self.last = None;
+        self.prior = None;
     }
 
     /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
     /// measured (mode (b) and the in-plane labels need it).
     pub fn process(&mut self, image: &GrayImage, target: Option<&[PixelPoint; 4]>) -> FrameResult {
+        let g_px = self.target_homography(target);
+        self.process_with_homography(image, g_px.as_ref())
+    }
+
+    /// [`Self::process`] with the target's desired-to-current homography `G_n` (pixels,
+    /// `g33 = 1`) already fitted, as the per-frame pipeline does (one fit for both stages).
+    pub fn process_with_homography(&mut self, image: &GrayImage, g_n: Option<&Mat3>) -> FrameResult {
         if let Err(e) = check_image(image, Some(self.reference.size)) {
             return self.failed(e);
         }
-        let g_px = self.target_homography(target);
-        if let Some(result) = self.track(image, g_px.as_ref()) {
-            return result;
+        self.prior = self
+            .prior
+            .take()
+            .map(|(r, age)| (r, age + 1))
+            .filter(|(_, age)| *age <= self.params.prior_max_age);
+        let g_px = g_n.filter(|g| g.iter().all(|x| x.is_finite())).copied();
+        // Every family tracked: done. Some lost: detect again (families that came back
+        // into view are found), falling back on the partly tracked frame if that fails.
+        // Every `redetect_every` frames the frame is detected anyway: the families of a
+        // detection are the segments the reference was fitted to when the view is close to
+        // the desired one, so their measurement biases cancel in R_bar.
+        let due = self.params.redetect_every > 0 && self.tracked_frames + 1 >= self.params.redetect_every;
+        let partial = match self.track(image, g_px.as_ref()) {
+            Some((result, true)) if !due => {
+                self.tracked_frames += 1;
+                return result;
+            }
+            Some((result, _)) => Some(result),
+            None => None,
+        };
+        self.tracked_frames = 0;
+        let kept = self.last.clone();
+        let detected = self.detect(image, g_px.as_ref());
+        match partial {
+            Some(result) if detected.estimate.is_err() => {
+                self.last = kept;
+                result
+            }
+            _ => detected,
         }
-        self.detect(image, g_px.as_ref())
     }
 
     /// A frame that could not be processed: every family lost, no tracking state kept.
@@ -88,6 +130,25 @@ impl Estimator {
         (g[(2, 2)].abs() > 1e-12).then(|| g / g[(2, 2)])
     }
 
+    /// The last accepted `R_bar'` within `prior_tolerance`; without one (at the start, or
+    /// after `prior_max_age` frames without `R_bar`), the identity within `start_tolerance`,
+    /// which only chooses among the roots of one labelling: a camera is started nearer its
+    /// goal than the other roots are.
+    fn prior_for_mode_c(&self) -> Option<Prior> {
+        Some(match self.prior {
+            Some((rotation, _)) => Prior {
+                rotation,
+                tolerance: self.params.prior_tolerance.to_radians(),
+                measured: true,
+            },
+            None => Prior {
+                rotation: Mat3::identity(),
+                tolerance: self.params.start_tolerance.to_radians(),
+                measured: false,
+            },
+        })
+    }
+
     fn conditioned(&self, g_px: Option<&Mat3>) -> Option<Mat3> {
         let s = &self.reference.conditioning;
         g_px.map(|g| s.matrix() * g * s.inverse_matrix())
@@ -102,7 +163,19 @@ impl Estimator {
         detected_sizes: Option<Vec<usize>>,
     ) -> FrameResult {
         let g_c = self.conditioned(g_px);
-        let result = estimate(&self.reference, &found, &labels, g_c.as_ref(), &self.params);
+        let prior = self.prior_for_mode_c();
+        let result = estimate(
+            &self.reference,
+            &found,
+            &labels,
+            g_c.as_ref(),
+            prior.as_ref(),
+            &self.params,
+        );
+        if let Ok(est) = &result {
+            let s = &self.reference.conditioning;
+            self.prior = Some((s.matrix() * est.rotation.measured * s.inverse_matrix(), 0));
+        }
         let status = labels
             .iter()
             .map(|l| match l {
@@ -138,11 +211,13 @@ impl Estimator {
             Err(e) => return self.failed(e),
         };
         let g_c = self.conditioned(g_px);
-        let labels = correspond(&self.reference, &found, g_c.as_ref(), &self.params);
+        let prior = self.prior_for_mode_c();
+        let labels = correspond(&self.reference, &found, g_c.as_ref(), prior.as_ref(), &self.params);
         self.finish(found, labels, g_px, false, None)
     }
 
-    fn track(&mut self, image: &GrayImage, g_px: Option<&Mat3>) -> Option<FrameResult> {
+    /// The frame from the last frame's families, and whether all of them were kept.
+    fn track(&mut self, image: &GrayImage, g_px: Option<&Mat3>) -> Option<(FrameResult, bool)> {
         let last = self.last.take()?;
         // Frame-to-frame motion of the target plane.
         let motion = match (g_px, last.g_n) {
@@ -154,6 +229,7 @@ impl Estimator {
         let mut found = Vec::with_capacity(last.families.len());
         let mut labels = vec![None; self.reference.families.len()];
         let mut sizes = Vec::with_capacity(last.families.len());
+        let mut complete = true;
         for (label, family, detected) in &last.families {
             let segs: Vec<Segment> = family
                 .segments
@@ -172,21 +248,26 @@ impl Estimator {
             let needed =
                 ((*detected as f64 * self.params.track_keep).ceil() as usize).max(self.params.min_family_segments);
             if segs.len() < needed {
-                return None;
+                complete = false;
+                continue;
             }
-            let fitted = families::fit_family(segs, Some(family.vanishing.direction), &s)?;
+            let Some(fitted) = families::fit_family(segs, Some(family.vanishing.direction), &s) else {
+                complete = false;
+                continue;
+            };
             // The labelling's own standards: a family this uncertain, or fitting its
             // segments this badly, would not have been labelled.
             if !(fitted.vanishing.sigma() <= self.params.max_pair_sigma.to_radians())
                 || !(fitted.rms_normalized <= families::CONTAMINATED_RMS)
             {
-                return None;
+                complete = false;
+                continue;
             }
             labels[*label] = Some(found.len());
             found.push(fitted);
             sizes.push(*detected);
         }
         let result = self.finish(found, labels, g_px, true, Some(sizes));
-        result.estimate.is_ok().then_some(result)
+        result.estimate.is_ok().then_some((result, complete))
     }
 }

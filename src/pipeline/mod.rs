@@ -1,0 +1,218 @@
+//! The per-frame chain on real pixels: target -> vanishing -> signals, taught once from the
+//! desired image. The controller is applied by the caller (closed loop, `avs process`,
+//! `avs live`), so the same chain serves every way of running.
+//!
+//! ```text
+//!  desired image --teach--> labelled p_i*, reference line families (vanishing::Reference)
+//!  frame --> target::Tracker ---------------------> p_i       (ms_detect)
+//!        --> G_n = fit_homography(p_i*, p_i)  (once, for both stages below)
+//!        --> vanishing::Estimator (G_n) ---------> R_bar     (ms_vp)
+//!        --> signals::compute_with_homography --> Signals   (ms_signals)
+//! ```
+//!
+//! A stage that cannot run leaves its outputs empty and the status says why; the later
+//! stages still run on what they have (a frame without `R_bar` still has its points and
+//! `G_n`). Nothing here knows the intrinsics.
+
+use crate::geometry::PixelPoint;
+use crate::signals::{self, Signals};
+use crate::target::{self, Observation, TargetError, TargetModel, Tracker};
+use crate::vanishing::{self, Estimator, FrameResult, Reference};
+use image::GrayImage;
+use std::time::Instant;
+
+/// Parameters of every stage.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Params {
+    /// Stage 1.
+    pub target: target::Params,
+    /// Stage 2.
+    pub vanishing: vanishing::Params,
+    /// Stage 3.
+    pub signals: signals::Params,
+}
+
+/// Milliseconds spent per stage in a frame (`None`: the stage did not run).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StageTimes {
+    /// Target detection and tracking.
+    pub detect: Option<f64>,
+    /// Vanishing points and `R_bar`.
+    pub vanishing: Option<f64>,
+    /// Homography and signals.
+    pub signals: Option<f64>,
+    /// The controller.
+    pub control: Option<f64>,
+    /// Rendering (simulation only).
+    pub render: Option<f64>,
+}
+
+/// Why the desired image could not be taught.
+#[derive(Debug, thiserror::Error)]
+pub enum TeachError {
+    /// The target is not in the desired image.
+    #[error("desired image: {0}")]
+    Target(#[from] TargetError),
+    /// The target was seen but not all four points.
+    #[error("desired image: only {0} of the 4 target points measured")]
+    Partial(usize),
+}
+
+/// What the desired image gave.
+#[derive(Debug, Clone)]
+pub struct Taught {
+    /// `p_1*..p_4*`, labelled.
+    pub points: [PixelPoint; 4],
+    /// Why the vanishing reference is missing (then no frame gets `R_bar`).
+    pub vanishing_error: Option<String>,
+}
+
+/// One frame through the chain.
+#[derive(Debug)]
+pub struct FrameOutput {
+    /// Stage 1.
+    pub observation: Result<Observation, TargetError>,
+    /// Stage 2 (`None` when there is no vanishing reference).
+    pub vanishing: Option<FrameResult>,
+    /// Stage 3.
+    pub signals: Signals,
+    /// Per-stage time (`control` and `render` are the caller's).
+    pub times: StageTimes,
+}
+
+/// The taught chain.
+pub struct Pipeline {
+    params: Params,
+    model: TargetModel,
+    size: (u32, u32),
+    desired: [PixelPoint; 4],
+    tracker: Tracker,
+    estimator: Option<Estimator>,
+    vanishing_error: Option<String>,
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl Pipeline {
+    /// Teach the desired view: find and label the target, and the reference line families.
+    /// Fails only if the target is not fully seen; missing line families leave the chain
+    /// without `R_bar` (every frame then says `no-rotation`).
+    pub fn teach(desired: &GrayImage, model: TargetModel, params: Params) -> Result<(Pipeline, Taught), TeachError> {
+        let mut teacher = Tracker::new(model, params.target, None);
+        let observation = teacher.process(desired)?;
+        let points = observation
+            .all_measured()
+            .ok_or(TeachError::Partial(observation.measured_count()))?;
+        let (estimator, vanishing_error) = match Reference::from_image(desired, Some(points), &params.vanishing) {
+            Ok(reference) if reference.families.len() >= 2 => {
+                (Some(Estimator::new(reference, params.vanishing.clone())), None)
+            }
+            Ok(reference) => (
+                None,
+                Some(format!(
+                    "the desired image shows {} line families, at least 2 are needed",
+                    reference.families.len()
+                )),
+            ),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        let pipeline = Pipeline {
+            tracker: Tracker::new(model, params.target, Some(points)),
+            params,
+            model,
+            size: (desired.width(), desired.height()),
+            desired: points,
+            estimator,
+            vanishing_error: vanishing_error.clone(),
+        };
+        Ok((
+            pipeline,
+            Taught {
+                points,
+                vanishing_error,
+            },
+        ))
+    }
+
+    /// The desired points.
+    pub fn desired_points(&self) -> &[PixelPoint; 4] {
+        &self.desired
+    }
+
+    /// The desired image's size.
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    /// The vanishing reference, if the desired image gave one.
+    pub fn vanishing_reference(&self) -> Option<&Reference> {
+        self.estimator.as_ref().map(|e| e.reference())
+    }
+
+    /// The target model.
+    pub fn model(&self) -> TargetModel {
+        self.model
+    }
+
+    /// Forget every track (the next frame is detected from scratch).
+    pub fn reset(&mut self) {
+        self.tracker.reset();
+        if let Some(e) = self.estimator.as_mut() {
+            e.reset();
+        }
+    }
+
+    /// One frame through the chain.
+    pub fn process(&mut self, frame: &GrayImage) -> FrameOutput {
+        let mut times = StageTimes::default();
+        let t = Instant::now();
+        let observation = if (frame.width(), frame.height()) == self.size {
+            self.tracker.process(frame)
+        } else {
+            self.tracker.reset();
+            Err(TargetError::BadImage {
+                width: frame.width(),
+                height: frame.height(),
+            })
+        };
+        times.detect = Some(ms(t));
+        let points = observation.as_ref().ok().and_then(|o| o.all_measured());
+        let t = Instant::now();
+        let g_n = points.map(|p| signals::fit_homography(&self.desired, &p, self.params.signals.refine_iterations));
+        let mut signals_ms = ms(t);
+        let t = Instant::now();
+        let vanishing = self.estimator.as_mut().map(|e| {
+            let g = g_n.as_ref().and_then(|g| g.as_ref().ok());
+            e.process_with_homography(frame, g)
+        });
+        times.vanishing = vanishing.as_ref().map(|_| ms(t));
+        let t = Instant::now();
+        let rotation = match &vanishing {
+            Some(v) => match &v.estimate {
+                Ok(est) => Ok(&est.rotation),
+                Err(e) => Err(e.to_string()),
+            },
+            None => Err(format!(
+                "no vanishing reference: {}",
+                self.vanishing_error.as_deref().unwrap_or("not taught")
+            )),
+        };
+        let signals = signals::compute_with_homography(
+            &self.desired,
+            points.as_ref().map(|p| p.as_slice()),
+            g_n,
+            rotation,
+            &self.params.signals,
+        );
+        signals_ms += ms(t);
+        times.signals = Some(signals_ms);
+        FrameOutput {
+            observation,
+            vanishing,
+            signals,
+            times,
+        }
+    }
+}
