@@ -10,8 +10,8 @@ build: setup
 	@cargo build --release --quiet
 
 demo: build
-	@./target/release/avs render --scenario default --out out/demo
-	@echo "demo: frames, truth.csv and camera.json are in out/demo/"
+	@./target/release/avs simulate --scenario default --out out/demo --video out/demo/overlay.avi
+	@echo "demo: log.csv, summary.json, the plots (*.png) and overlay.avi are in out/demo/"
 
 test: setup
 	@cargo fmt --all -- --check

@@ -99,3 +99,69 @@ fn unknown_controller_and_scenario_are_clear_errors() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere.toml"));
 }
+
+#[test]
+fn pixel_simulation_writes_plots_frames_and_the_overlay_video() {
+    use opencv::prelude::*;
+    let dir = temp_dir("simulate-pixels");
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        "name = \"short\"\nduration_s = 2\n[camera]\nwidth = 640\nheight = 480\na = [900.0, 0.0, 880.0, 330.0, 235.0]\n\
+         [initial]\nposition_m = [0.03, -0.02, -0.1]\nrotation_deg = [2, -3, 10]\n",
+    )
+    .unwrap();
+    let video = dir.join("overlay.avi");
+    let out = avs()
+        .args(["simulate", "--quiet", "--save-frames", "--scenario"])
+        .arg(&scenario)
+        .arg("--video")
+        .arg(&video)
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    no_panic(&out);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("mean ms per frame: render"), "{stdout}");
+    let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 61, "header and 60 frames");
+    // The pixel loop fills the per-stage times.
+    let second: Vec<&str> = log.lines().nth(1).unwrap().split(',').collect();
+    for col in 30..35 {
+        assert!(
+            second[col].parse::<f64>().is_ok(),
+            "column {col} empty: {}",
+            log.lines().nth(1).unwrap()
+        );
+    }
+    for plot in ["errors.png", "twist.png", "estimates.png", "image.png", "path.png"] {
+        let img = image::open(dir.join(plot)).unwrap_or_else(|e| panic!("{plot}: {e}"));
+        assert!(img.width() >= 200 && img.height() >= 200, "{plot}");
+    }
+    let frames = std::fs::read_dir(dir.join("frames")).unwrap().count();
+    assert_eq!(frames, 60);
+    let mut cap =
+        opencv::videoio::VideoCapture::from_file(video.to_string_lossy().as_ref(), opencv::videoio::CAP_ANY).unwrap();
+    assert!(cap.is_opened().unwrap(), "video does not open");
+    let mut frame = opencv::core::Mat::default();
+    let mut count = 0;
+    while cap.read(&mut frame).unwrap() && !frame.empty() {
+        assert_eq!((frame.cols(), frame.rows()), (640, 480));
+        count += 1;
+    }
+    assert_eq!(count, 60, "video frames");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn video_on_ideal_measurement_is_refused_clearly() {
+    let out = avs()
+        .args(["simulate", "--measure", "ideal", "--video", "/tmp/x.avi"])
+        .output()
+        .unwrap();
+    no_panic(&out);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--measure pixels"));
+}
