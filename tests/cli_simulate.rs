@@ -129,9 +129,9 @@ fn pixel_simulation_writes_plots_frames_and_the_overlay_video() {
     assert_eq!(log.lines().count(), 61, "header and 60 frames");
     // The pixel loop fills the per-stage times.
     let second: Vec<&str> = log.lines().nth(1).unwrap().split(',').collect();
-    for col in 30..35 {
+    for (col, field) in second.iter().enumerate().take(35).skip(30) {
         assert!(
-            second[col].parse::<f64>().is_ok(),
+            field.parse::<f64>().is_ok(),
             "column {col} empty: {}",
             log.lines().nth(1).unwrap()
         );
