@@ -80,8 +80,10 @@ fn render_writes_frames_truth_and_camera_along_a_poses_file() {
         "frame", "t", "p1u", "p1v", "p2u", "p2v", "p3u", "p3v", "p4u", "p4v", "alpha1",
     ];
     assert_eq!(&header[..expected_start.len()], &expected_start);
-    assert_eq!(header.len(), 2 + 8 + 4 + 1 + 9 + 9 + 6);
-    assert_eq!(header.last().map(String::as_str), Some("xf_z"));
+    assert_eq!(header.len(), 2 + 8 + 4 + 1 + 9 + 9 + 6 + 1);
+    assert_eq!(header.last().map(String::as_str), Some("g33"));
+    // Frame 0 is the desired pose: G = I, g33 = 1.
+    assert!((rows[0][header.len() - 1] - 1.0).abs() < 1e-12);
     assert_eq!(rows.len(), 2);
     let col = |name: &str| header.iter().position(|h| h == name).unwrap();
     // Frame 0 is the desired pose: a frontal view of the 0.2 m square at 1 m with f = 800, c = (320, 240).

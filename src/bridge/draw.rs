@@ -190,3 +190,31 @@ impl VideoSink {
         self.writer.release().cv("close video")
     }
 }
+
+/// Write a gray image with lines of black text from row `y0` (pixels), scaled by `scale`
+/// (1 at 300 dpi), to a PNG.
+pub fn write_gray_with_text(
+    path: &std::path::Path,
+    gray: &GrayImage,
+    lines: &[&str],
+    y0: i32,
+    scale: f64,
+) -> Result<(), CvError> {
+    let borrowed = super::blobs::borrow_mat(gray)?;
+    let mut img = borrowed.try_clone().cv("copy page")?;
+    for (k, text) in lines.iter().enumerate() {
+        imgproc::put_text(
+            &mut img,
+            text,
+            Point::new((60.0 * scale) as i32, y0 + (k as f64 * 50.0 * scale) as i32),
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            1.0 * scale,
+            Scalar::all(0.0),
+            (2.0 * scale).max(1.0) as i32,
+            imgproc::LINE_AA,
+            false,
+        )
+        .cv("draw text")?;
+    }
+    write_image(path, &img)
+}

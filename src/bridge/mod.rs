@@ -5,6 +5,7 @@ pub mod aruco;
 pub mod blobs;
 pub mod draw;
 pub mod homography;
+pub mod io;
 pub mod lines;
 
 /// An OpenCV call failed.

@@ -1,7 +1,10 @@
 //! The `avs` command line: one submodule per subcommand.
 
+pub mod live;
+pub mod process;
 pub mod render;
 pub mod simulate;
+pub mod target;
 
 use clap::{Parser, Subcommand};
 
@@ -23,6 +26,12 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Run a scenario's closed loop (the main job).
     Simulate(simulate::SimulateArgs),
+    /// Run a recorded sequence (image folder or video) through the chain and the controller.
+    Process(process::ProcessArgs),
+    /// Write a printable target (PNG) with its true dimensions on it.
+    Target(target::TargetArgs),
+    /// A live camera (or a video standing in for one), with a window or headless.
+    Live(live::LiveArgs),
 }
 
 /// Run the command line.
@@ -42,5 +51,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Render(args) => render::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Process(args) => process::run(&args),
+        Command::Target(args) => target::run(&args),
+        Command::Live(args) => live::run(&args),
     }
 }

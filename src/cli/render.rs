@@ -39,7 +39,7 @@ pub fn truth_header() -> String {
             }
         }
     }
-    cols.extend(["rx", "ry", "rz", "xf_x", "xf_y", "xf_z"].map(String::from));
+    cols.extend(["rx", "ry", "rz", "xf_x", "xf_y", "xf_z", "g33"].map(String::from));
     cols.join(",")
 }
 
@@ -61,6 +61,7 @@ pub fn truth_row(frame: usize, t: f64, truth: &Truth) -> String {
     let rv = so3::log(&truth.camera_from_desired.rotation);
     v.extend(rv.iter());
     v.extend(truth.camera_from_desired.translation.iter());
+    v.push(truth.g33);
     let cells: Vec<String> = v.iter().map(|x| format!("{x:.12e}")).collect();
     format!("{frame},{}", cells.join(","))
 }

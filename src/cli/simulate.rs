@@ -38,7 +38,7 @@ pub struct SimulateArgs {
     pub quiet: bool,
 }
 
-fn parse_controller(s: &str) -> Result<ControllerKind, String> {
+pub fn parse_controller(s: &str) -> Result<ControllerKind, String> {
     ControllerKind::parse(s).ok_or_else(|| {
         let names: Vec<&str> = ControllerKind::ALL.iter().map(|k| k.name()).collect();
         format!("unknown controller '{s}' (one of: {})", names.join(", "))

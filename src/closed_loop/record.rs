@@ -144,8 +144,9 @@ impl FrameRecord {
 
     /// The `log.csv` row (no newline), in the order of [`LOG_HEADER`].
     pub fn csv_row(&self) -> String {
+        use crate::pipeline::record::number;
         fn opt(x: Option<f64>) -> String {
-            x.filter(|v| v.is_finite()).map(|v| v.to_string()).unwrap_or_default()
+            x.filter(|v| v.is_finite()).map(number).unwrap_or_default()
         }
         let mut f: Vec<String> = vec![
             self.frame.to_string(),

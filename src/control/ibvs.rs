@@ -72,6 +72,9 @@ impl Controller for Ibvs {
             return Command::hold("the desired points give no plane in front of the nominal camera");
         };
         let n = plane.desired_normalized.len();
+        if current.len() != n {
+            return Command::hold(format!("{} current points for {n} desired ones", current.len()));
+        }
         let ratios = match depth {
             DepthEstimate::Desired => vec![1.0; n],
             _ => {

@@ -14,6 +14,8 @@
 //! stages still run on what they have (a frame without `R_bar` still has its points and
 //! `G_n`). Nothing here knows the intrinsics.
 
+pub mod record;
+
 use crate::geometry::PixelPoint;
 use crate::signals::{self, Signals};
 use crate::target::{self, Observation, TargetError, TargetModel, Tracker};

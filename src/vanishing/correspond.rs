@@ -421,9 +421,10 @@ pub fn estimate(
         })),
         _ => None,
     };
-    // Mode (c) when exactly one off-plane pair is labelled (and mode (a) cannot run).
+    // Mode (c) when exactly one off-plane pair is labelled (used if neither (b) nor (a) is
+    // formed: with one off-plane direction, four pairs have three coplanar ones).
     let single = match (g_n, reference.vanishing_line, off.as_slice()) {
-        (Some(g), Some(l), [p]) if all.len() < 4 => {
+        (Some(g), Some(l), [p]) => {
             // The labels are given: the candidates differ only in their roots.
             let candidates: Vec<(Mat3, ())> =
                 rotation::single_pair_solutions(g, &l, p, &desired_points, params.max_defect)

@@ -246,7 +246,10 @@ pub fn single_pair_solutions(
         let row = Vector4::new(c0[r], c[(r, 0)], c[(r, 1)], c[(r, 2)]);
         normal += row * row.transpose();
     }
-    let eig = normal.symmetric_eigen();
+    // Iteration-capped: no hang on odd input.
+    let Some(eig) = nalgebra::linalg::SymmetricEigen::try_new(normal, 1e-15, 200) else {
+        return Vec::new();
+    };
     let mut order = [0usize, 1, 2, 3];
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
     let largest = eig.eigenvalues[order[3]].max(0.0).sqrt();

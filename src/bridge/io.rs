@@ -1,0 +1,190 @@
+//! Reading frames with OpenCV: image files of any common format and depth, and video files
+//! or cameras (`videoio`), always delivered as 8-bit gray.
+
+use super::{CvContext, CvError};
+use image::GrayImage;
+use opencv::core::{Mat, CV_16U, CV_8U};
+use opencv::prelude::*;
+use opencv::{imgcodecs, imgproc, videoio};
+use std::path::Path;
+
+/// Why a frame could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file does not decode (missing, empty, truncated, not an image).
+    #[error("{0}: cannot be read as an image")]
+    Unreadable(String),
+    /// The video, URL or camera cannot be opened.
+    #[error("{0}: cannot be opened")]
+    NotOpened(String),
+    /// OpenCV failed.
+    #[error(transparent)]
+    Cv(#[from] CvError),
+}
+
+/// A BGR, BGRA, gray 8- or 16-bit (or other depth) `Mat` as 8-bit gray.
+pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, CvError> {
+    let mut gray = Mat::default();
+    match m.channels() {
+        1 => gray = m.try_clone().cv("copy frame")?,
+        3 => imgproc::cvt_color_def(m, &mut gray, imgproc::COLOR_BGR2GRAY).cv("to gray")?,
+        4 => imgproc::cvt_color_def(m, &mut gray, imgproc::COLOR_BGRA2GRAY).cv("to gray")?,
+        _ => {
+            return Err(CvError {
+                context: "to gray",
+                source: opencv::Error::new(opencv::core::StsBadArg, "unsupported channel count"),
+            })
+        }
+    }
+    let mut gray8 = Mat::default();
+    match gray.depth() {
+        CV_8U => gray8 = gray,
+        CV_16U => gray.convert_to(&mut gray8, CV_8U, 1.0 / 257.0, 0.0).cv("16 to 8 bit")?,
+        _ => {
+            // Float or other integer depths: stretch the range to 0..255.
+            let mut norm = Mat::default();
+            opencv::core::normalize(
+                &gray,
+                &mut norm,
+                0.0,
+                255.0,
+                opencv::core::NORM_MINMAX,
+                CV_8U,
+                &Mat::default(),
+            )
+            .cv("normalize depth")?;
+            gray8 = norm;
+        }
+    }
+    let (w, h) = (gray8.cols() as u32, gray8.rows() as u32);
+    let continuous = if gray8.is_continuous() {
+        gray8
+    } else {
+        gray8.try_clone().cv("copy frame")?
+    };
+    let bytes = continuous.data_bytes().cv("frame bytes")?.to_vec();
+    GrayImage::from_raw(w, h, bytes).ok_or(CvError {
+        context: "frame bytes",
+        source: opencv::Error::new(opencv::core::StsError, "size mismatch"),
+    })
+}
+
+/// An image file (PNG, JPEG, PGM/PPM, TIFF, BMP, ...; 8 or 16 bit; gray, RGB, RGBA or
+/// palette) as 8-bit gray.
+pub fn read_gray(path: &Path) -> Result<GrayImage, ReadError> {
+    let name = path.to_string_lossy().into_owned();
+    let m = imgcodecs::imread(&name, imgcodecs::IMREAD_UNCHANGED).cv("read image")?;
+    if m.empty() || m.cols() < 1 || m.rows() < 1 {
+        return Err(ReadError::Unreadable(name));
+    }
+    Ok(gray_from_mat(&m)?)
+}
+
+/// Frames from a video file, a URL or a camera.
+pub struct VideoFrames {
+    capture: videoio::VideoCapture,
+}
+
+impl VideoFrames {
+    /// Open a video file or URL.
+    pub fn open_file(path: &str) -> Result<Self, ReadError> {
+        let capture = videoio::VideoCapture::from_file(path, videoio::CAP_ANY).cv("open video")?;
+        if !capture.is_opened().cv("open video")? {
+            return Err(ReadError::NotOpened(path.to_string()));
+        }
+        Ok(Self { capture })
+    }
+
+    /// Open camera `index`.
+    pub fn open_camera(index: i32) -> Result<Self, ReadError> {
+        let capture = videoio::VideoCapture::new(index, videoio::CAP_ANY).cv("open camera")?;
+        if !capture.is_opened().cv("open camera")? {
+            return Err(ReadError::NotOpened(format!("camera {index}")));
+        }
+        Ok(Self { capture })
+    }
+
+    /// The next frame as gray, `None` at the end.
+    pub fn next_gray(&mut self) -> Result<Option<GrayImage>, CvError> {
+        let mut m = Mat::default();
+        let ok = self.capture.read(&mut m).cv("read video frame")?;
+        if !ok || m.empty() {
+            return Ok(None);
+        }
+        gray_from_mat(&m).map(Some)
+    }
+
+    /// Frames per second the source reports (0 if unknown).
+    pub fn fps(&self) -> f64 {
+        self.capture.get(videoio::CAP_PROP_FPS).unwrap_or(0.0)
+    }
+}
+
+/// The image files of a folder in natural order (`frame2` before `frame10`), by
+/// extension: png, jpg, jpeg, pgm, ppm, pnm, pbm, tif, tiff, bmp.
+pub fn image_files(dir: &Path) -> std::io::Result<Vec<std::path::PathBuf>> {
+    const EXT: [&str; 10] = ["png", "jpg", "jpeg", "pgm", "ppm", "pnm", "pbm", "tif", "tiff", "bmp"];
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_file()
+                && p.extension()
+                    .and_then(|x| x.to_str())
+                    .is_some_and(|x| EXT.contains(&x.to_ascii_lowercase().as_str()))
+        })
+        .collect();
+    files.sort_by(|a, b| natural_cmp(&a.to_string_lossy(), &b.to_string_lossy()));
+    Ok(files)
+}
+
+/// Natural order: digit runs compare as numbers.
+pub fn natural_cmp(a: &str, b: &str) -> std::cmp::Ordering {
+    let (mut x, mut y) = (a.chars().peekable(), b.chars().peekable());
+    loop {
+        match (x.peek().copied(), y.peek().copied()) {
+            (None, None) => return std::cmp::Ordering::Equal,
+            (None, _) => return std::cmp::Ordering::Less,
+            (_, None) => return std::cmp::Ordering::Greater,
+            (Some(c), Some(d)) if c.is_ascii_digit() && d.is_ascii_digit() => {
+                let mut n = String::new();
+                while let Some(c) = x.peek().copied().filter(char::is_ascii_digit) {
+                    n.push(c);
+                    x.next();
+                }
+                let mut m = String::new();
+                while let Some(d) = y.peek().copied().filter(char::is_ascii_digit) {
+                    m.push(d);
+                    y.next();
+                }
+                let (n1, m1) = (n.trim_start_matches('0'), m.trim_start_matches('0'));
+                let ord = n1
+                    .len()
+                    .cmp(&m1.len())
+                    .then_with(|| n1.cmp(m1))
+                    .then_with(|| n.len().cmp(&m.len()));
+                if ord != std::cmp::Ordering::Equal {
+                    return ord;
+                }
+            }
+            (Some(c), Some(d)) => {
+                if c != d {
+                    return c.cmp(&d);
+                }
+                x.next();
+                y.next();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn natural_order_puts_frame2_before_frame10() {
+        let mut v = vec!["f10.png", "f2.png", "f1.png", "f02.png", "a.png"];
+        v.sort_by(|a, b| natural_cmp(a, b));
+        assert_eq!(v, ["a.png", "f1.png", "f2.png", "f02.png", "f10.png"]);
+    }
+}

@@ -1,0 +1,325 @@
+//! `avs process`, `avs live` and `avs target` through the binary.
+
+use opencv::prelude::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn avs() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_avs"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn no_panic(out: &std::process::Output) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
+}
+
+/// Split a CSV line, honouring quoted fields.
+fn fields(line: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    for ch in line.chars() {
+        match ch {
+            '"' => quoted = !quoted,
+            ',' if !quoted => out.push(std::mem::take(&mut cur)),
+            _ => cur.push(ch),
+        }
+    }
+    out.push(cur);
+    out
+}
+
+/// `(header, rows)` of a CSV file.
+fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = fields(lines.next().unwrap());
+    (header, lines.map(fields).collect())
+}
+
+fn col(header: &[String], name: &str) -> usize {
+    header
+        .iter()
+        .position(|h| h == name)
+        .unwrap_or_else(|| panic!("no column {name}"))
+}
+
+/// A short rendered sequence (noise-free unless `noise`), written by `avs render`.
+fn render(dir: &Path, noise: f64) -> PathBuf {
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"short\"\nduration_s = 1\n[camera]\nwidth = 640\nheight = 480\na = [900.0, 0.0, 880.0, 330.0, 235.0]\n\
+             [initial]\nposition_m = [0.05, -0.04, -0.2]\nrotation_deg = [3, -6, 25]\n[render]\nnoise_sigma = {noise}\n"
+        ),
+    )
+    .unwrap();
+    let seq = dir.join("seq");
+    let out = avs()
+        .args(["render", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&seq)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    seq
+}
+
+fn process(desired: &Path, frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let o = avs()
+        .args(["process", "--desired"])
+        .arg(desired)
+        .arg("--frames")
+        .arg(frames)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .unwrap();
+    no_panic(&o);
+    o
+}
+
+#[test]
+fn process_on_rendered_frames_matches_the_truth() {
+    let dir = temp_dir("process-truth");
+    let seq = render(&dir, 0.0);
+    let out = dir.join("out");
+    let o = process(&seq.join("desired.png"), &seq, &out, &["--jsonl"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (h, rows) = read_csv(&out.join("signals.csv"));
+    let (th, truth) = read_csv(&seq.join("truth.csv"));
+    assert_eq!(rows.len(), truth.len(), "one row per frame, the desired image left out");
+    // JSON lines: one per frame, flushed.
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(stdout.lines().count(), rows.len());
+    for line in stdout.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(v["twist"].as_array().unwrap().len(), 6);
+    }
+    let f = |r: &[String], i: usize| r[i].parse::<f64>().unwrap();
+    let (mut worst_point, mut worst_theta, mut worst_g33): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    let mut valid = 0;
+    for (r, t) in rows.iter().zip(&truth) {
+        assert_eq!(
+            r[col(&h, "file")],
+            format!("frame_{:05}.png", f(t, col(&th, "frame")) as usize)
+        );
+        for k in 1..=4 {
+            let du = f(r, col(&h, &format!("u{k}"))) - f(t, col(&th, &format!("p{k}u")));
+            let dv = f(r, col(&h, &format!("v{k}"))) - f(t, col(&th, &format!("p{k}v")));
+            worst_point = worst_point.max(du.hypot(dv));
+        }
+        if r[col(&h, "status")] == "valid" {
+            valid += 1;
+            worst_theta = worst_theta.max((f(r, col(&h, "theta_bar_deg")) - f(t, col(&th, "theta_deg"))).abs());
+            let g = f(t, col(&th, "g33"));
+            worst_g33 = worst_g33.max((f(r, col(&h, "g33")) - g).abs() / g);
+        }
+    }
+    println!("process vs truth over {} frames ({valid} valid): points {worst_point:.4} px, theta {worst_theta:.4} deg, g33 {:.4}%", rows.len(), 100.0 * worst_g33);
+    // The stages' own tolerances: target 0.03 px noise-free (worst point here), theta 0.2 deg
+    // (p95 of the vanishing stage), g33 (alpha) 0.5%.
+    assert!(valid >= rows.len() - 3, "{valid} valid of {}", rows.len());
+    assert!(worst_point <= 0.05 && worst_theta <= 0.2 && worst_g33 <= 0.005);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn process_on_a_video_gives_the_signals_of_the_frames() {
+    let dir = temp_dir("process-video");
+    let seq = render(&dir, 1.0);
+    // The same frames as an MJPG video (lossy).
+    let video = dir.join("seq.avi");
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut writer = opencv::videoio::VideoWriter::new(
+        video.to_string_lossy().as_ref(),
+        fourcc,
+        30.0,
+        opencv::core::Size::new(640, 480),
+        true,
+    )
+    .unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&seq)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("frame_"))
+        .collect();
+    files.sort();
+    for p in &files {
+        let m = opencv::imgcodecs::imread(p.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        writer.write(&m).unwrap();
+    }
+    writer.release().unwrap();
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    assert!(process(&seq.join("desired.png"), &seq, &a, &[]).status.success());
+    let o = process(&seq.join("desired.png"), &video, &b, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (h, ra) = read_csv(&a.join("signals.csv"));
+    let (_, rb) = read_csv(&b.join("signals.csv"));
+    assert_eq!(ra.len(), rb.len());
+    let (mut worst_point, mut worst_theta): (f64, f64) = (0.0, 0.0);
+    for (x, y) in ra.iter().zip(&rb) {
+        for k in 1..=4 {
+            for c in [format!("u{k}"), format!("v{k}")] {
+                let i = col(&h, &c);
+                if let (Ok(p), Ok(q)) = (x[i].parse::<f64>(), y[i].parse::<f64>()) {
+                    worst_point = worst_point.max((p - q).abs());
+                }
+            }
+        }
+        let i = col(&h, "theta_bar_deg");
+        if let (Ok(p), Ok(q)) = (x[i].parse::<f64>(), y[i].parse::<f64>()) {
+            worst_theta = worst_theta.max((p - q).abs());
+        }
+    }
+    println!("video vs frames: points {worst_point:.3} px, theta {worst_theta:.3} deg");
+    // MJPG's loss: stated bound 0.3 px and 0.3 degree.
+    assert!(worst_point <= 0.3 && worst_theta <= 0.3);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn live_runs_headless_and_in_a_window() {
+    let dir = temp_dir("live");
+    let seq = render(&dir, 1.0);
+    let video = dir.join("camera.avi");
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let mut writer = opencv::videoio::VideoWriter::new(
+        video.to_string_lossy().as_ref(),
+        fourcc,
+        30.0,
+        opencv::core::Size::new(640, 480),
+        true,
+    )
+    .unwrap();
+    for k in 0..10 {
+        let p = seq.join(format!("frame_{k:05}.png"));
+        let m = opencv::imgcodecs::imread(p.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        writer.write(&m).unwrap();
+    }
+    writer.release().unwrap();
+    let o = avs()
+        .args(["live", "--headless", "--max-frames", "6", "--camera"])
+        .arg(&video)
+        .arg("--desired")
+        .arg(seq.join("desired.png"))
+        .output()
+        .unwrap();
+    no_panic(&o);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(String::from_utf8_lossy(&o.stdout).lines().count(), 6);
+    // A window under Xvfb: opens, draws and closes through --max-frames.
+    let o = Command::new("xvfb-run")
+        .args(["-a", env!("CARGO_BIN_EXE_avs"), "live", "--max-frames", "5", "--camera"])
+        .arg(&video)
+        .arg("--record")
+        .arg(dir.join("rec"))
+        .output()
+        .expect("xvfb-run (installed by the setup)");
+    no_panic(&o);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(dir.join("rec")).unwrap().count(), 5);
+    // A camera index that does not exist.
+    let o = avs().args(["live", "--headless", "--camera", "9"]).output().unwrap();
+    no_panic(&o);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("camera 9"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_inputs_give_clear_messages() {
+    let dir = temp_dir("process-bad");
+    let seq = render(&dir, 0.0);
+    let desired = seq.join("desired.png");
+    let out = dir.join("out");
+    let err = |o: &std::process::Output| String::from_utf8_lossy(&o.stderr).to_string();
+    // Missing folder, empty folder, unreadable desired image: one line, non-zero exit.
+    std::fs::create_dir_all(dir.join("empty")).unwrap();
+    std::fs::write(dir.join("bad.png"), b"not a png").unwrap();
+    for (d, frames, expected) in [
+        (desired.clone(), dir.join("nowhere"), "nowhere"),
+        (desired.clone(), dir.join("empty"), "no image files"),
+        (dir.join("bad.png"), seq.clone(), "bad.png"),
+    ] {
+        let o = process(&d, &frames, &out, &[]);
+        assert!(!o.status.success() && err(&o).contains(expected), "{}", err(&o));
+        assert_eq!(err(&o).trim().lines().count(), 1, "one line: {}", err(&o));
+    }
+    // A truncated and an empty frame: status rows, the run goes on.
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).unwrap();
+    for k in 0..3 {
+        std::fs::copy(seq.join(format!("frame_{k:05}.png")), frames.join(format!("f{k}.png"))).unwrap();
+    }
+    let bytes = std::fs::read(seq.join("frame_00003.png")).unwrap();
+    std::fs::write(frames.join("f3.png"), &bytes[..bytes.len() / 3]).unwrap();
+    std::fs::write(frames.join("f4.png"), b"").unwrap();
+    std::fs::copy(seq.join("frame_00005.png"), frames.join("f10.png")).unwrap();
+    let o = process(&desired, &frames, &out, &[]);
+    assert!(o.status.success(), "{}", err(&o));
+    let (h, rows) = read_csv(&out.join("signals.csv"));
+    let files: Vec<&str> = rows.iter().map(|r| r[1].as_str()).collect();
+    assert_eq!(
+        files,
+        ["f0.png", "f1.png", "f2.png", "f3.png", "f4.png", "f10.png"],
+        "natural order"
+    );
+    let status: Vec<&str> = rows.iter().map(|r| r[col(&h, "status")].as_str()).collect();
+    assert_eq!(status[4], "unreadable");
+    assert!(status[3] == "unreadable" || status[3] == "no-target", "{status:?}");
+    assert_eq!(status[5], "valid");
+    for r in &rows {
+        assert_eq!(r.len(), h.len());
+    }
+    // A frame of another size: a clear error naming the file.
+    image::GrayImage::new(320, 240).save(frames.join("f11.png")).unwrap();
+    let o = process(&desired, &frames, &out, &[]);
+    assert!(
+        !o.status.success() && err(&o).contains("f11.png") && err(&o).contains("320x240"),
+        "{}",
+        err(&o)
+    );
+    // A video that cannot be opened.
+    std::fs::write(dir.join("fake.avi"), b"nothing").unwrap();
+    let o = process(&desired, &dir.join("fake.avi"), &out, &[]);
+    assert!(!o.status.success() && err(&o).contains("fake.avi"), "{}", err(&o));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn target_writes_a_printable_page() {
+    let dir = temp_dir("target");
+    for (kind, paper, size) in [("disks", "a4", (827, 1169)), ("marker", "letter", (850, 1100))] {
+        let path = dir.join(format!("{kind}.png"));
+        let o = avs()
+            .args(["target", "--kind", kind, "--paper", paper, "--dpi", "100", "--out"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        no_panic(&o);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let img = image::open(&path).unwrap().to_luma8();
+        assert_eq!((img.width(), img.height()), size, "{kind}");
+    }
+    // The printed disks are found by the target stage, with the mark giving the labels.
+    let page = image::open(dir.join("disks.png")).unwrap().to_luma8();
+    let model = avs::target::TargetModel::Disks {
+        radius_over_side: 0.1,
+        polarity: avs::target::Polarity::Dark,
+        marked: true,
+    };
+    let det = avs::target::detect(&page, &model, &avs::target::Params::default(), None).unwrap();
+    // 125 mm at 100 dpi is 492.1 px between centres.
+    let side = det.points[0].distance(&det.points[1]);
+    assert!((side - 125.0 / 25.4 * 100.0).abs() < 1.0, "side {side} px");
+    let _ = std::fs::remove_dir_all(&dir);
+}
