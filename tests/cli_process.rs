@@ -1,24 +1,11 @@
 //! `avs process`, `avs live` and `avs target` through the binary.
 
+mod binary;
+use binary::{avs, no_panic, temp_dir};
+
 use opencv::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-fn avs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_avs"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn no_panic(out: &std::process::Output) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
-}
 
 /// Split a CSV line, honouring quoted fields.
 fn fields(line: &str) -> Vec<String> {
@@ -70,6 +57,19 @@ fn render(dir: &Path, noise: f64) -> PathBuf {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     seq
+}
+
+/// The frames as an MJPG video (lossy) at 30 frames/s.
+fn write_video(frames: &[PathBuf], path: &Path) {
+    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
+    let size = opencv::core::Size::new(640, 480);
+    let mut writer =
+        opencv::videoio::VideoWriter::new(path.to_string_lossy().as_ref(), fourcc, 30.0, size, true).unwrap();
+    for p in frames {
+        let m = opencv::imgcodecs::imread(p.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
+        writer.write(&m).unwrap();
+    }
+    writer.release().unwrap();
 }
 
 fn process(desired: &Path, frames: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
@@ -136,28 +136,14 @@ fn process_on_rendered_frames_matches_the_truth() {
 fn process_on_a_video_gives_the_signals_of_the_frames() {
     let dir = temp_dir("process-video");
     let seq = render(&dir, 1.0);
-    // The same frames as an MJPG video (lossy).
-    let video = dir.join("seq.avi");
-    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let mut writer = opencv::videoio::VideoWriter::new(
-        video.to_string_lossy().as_ref(),
-        fourcc,
-        30.0,
-        opencv::core::Size::new(640, 480),
-        true,
-    )
-    .unwrap();
     let mut files: Vec<PathBuf> = std::fs::read_dir(&seq)
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.file_name().unwrap().to_string_lossy().starts_with("frame_"))
         .collect();
     files.sort();
-    for p in &files {
-        let m = opencv::imgcodecs::imread(p.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
-        writer.write(&m).unwrap();
-    }
-    writer.release().unwrap();
+    let video = dir.join("seq.avi");
+    write_video(&files, &video);
     let (a, b) = (dir.join("a"), dir.join("b"));
     assert!(process(&seq.join("desired.png"), &seq, &a, &[]).status.success());
     let o = process(&seq.join("desired.png"), &video, &b, &[]);
@@ -191,21 +177,8 @@ fn live_runs_headless_and_in_a_window() {
     let dir = temp_dir("live");
     let seq = render(&dir, 1.0);
     let video = dir.join("camera.avi");
-    let fourcc = opencv::videoio::VideoWriter::fourcc('M', 'J', 'P', 'G').unwrap();
-    let mut writer = opencv::videoio::VideoWriter::new(
-        video.to_string_lossy().as_ref(),
-        fourcc,
-        30.0,
-        opencv::core::Size::new(640, 480),
-        true,
-    )
-    .unwrap();
-    for k in 0..10 {
-        let p = seq.join(format!("frame_{k:05}.png"));
-        let m = opencv::imgcodecs::imread(p.to_string_lossy().as_ref(), opencv::imgcodecs::IMREAD_COLOR).unwrap();
-        writer.write(&m).unwrap();
-    }
-    writer.release().unwrap();
+    let files: Vec<PathBuf> = (0..10).map(|k| seq.join(format!("frame_{k:05}.png"))).collect();
+    write_video(&files, &video);
     let o = avs()
         .args(["live", "--headless", "--max-frames", "6", "--camera"])
         .arg(&video)

@@ -1,23 +1,9 @@
 //! `avs render` and `avs scenarios` through the binary.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod binary;
+use binary::{avs, no_panic, temp_dir};
 
-fn avs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_avs"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn no_panic(out: &std::process::Output) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
-}
+use std::path::Path;
 
 #[test]
 fn scenarios_lists_the_builtins() {

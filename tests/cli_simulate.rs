@@ -1,23 +1,7 @@
 //! `avs simulate` through the binary.
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn avs() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_avs"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn no_panic(out: &std::process::Output) {
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
-}
+mod binary;
+use binary::{avs, fails_with, no_panic, temp_dir};
 
 /// The columns the closed-loop issue requires, in this order, at the start of `log.csv`.
 const REQUIRED: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,alpha1_meas,alpha1_true,\
@@ -84,20 +68,14 @@ fn ideal_simulation_writes_the_log_and_the_summary() {
 
 #[test]
 fn unknown_controller_and_scenario_are_clear_errors() {
-    let out = avs()
-        .args(["simulate", "--controller", "pid", "--measure", "ideal"])
-        .output()
-        .unwrap();
-    no_panic(&out);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown controller 'pid'"));
-    let out = avs()
-        .args(["simulate", "--scenario", "nowhere.toml", "--measure", "ideal"])
-        .output()
-        .unwrap();
-    no_panic(&out);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("nowhere.toml"));
+    fails_with(
+        &["simulate", "--controller", "pid", "--measure", "ideal"],
+        "unknown controller 'pid'",
+    );
+    fails_with(
+        &["simulate", "--scenario", "nowhere.toml", "--measure", "ideal"],
+        "nowhere.toml",
+    );
 }
 
 #[test]
@@ -157,11 +135,8 @@ fn pixel_simulation_writes_plots_frames_and_the_overlay_video() {
 
 #[test]
 fn video_on_ideal_measurement_is_refused_clearly() {
-    let out = avs()
-        .args(["simulate", "--measure", "ideal", "--video", "/tmp/x.avi"])
-        .output()
-        .unwrap();
-    no_panic(&out);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--measure pixels"));
+    fails_with(
+        &["simulate", "--measure", "ideal", "--video", "/tmp/x.avi"],
+        "--measure pixels",
+    );
 }

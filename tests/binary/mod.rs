@@ -1,0 +1,37 @@
+//! Shared by the tests that drive the `avs` binary.
+
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The binary under test.
+pub fn avs() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_avs"))
+}
+
+/// A fresh temporary folder for one test.
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("avs-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// No test may see a panic on standard error.
+pub fn no_panic(out: &Output) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "panic on stderr: {stderr}");
+}
+
+/// Run `avs args...`: it must fail, without a panic, with `expected` in its message.
+pub fn fails_with(args: &[&str], expected: &str) {
+    let out = avs().args(args).output().unwrap();
+    no_panic(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "avs {args:?} succeeded");
+    assert!(
+        stderr.contains(expected),
+        "avs {args:?}: expected '{expected}' in: {stderr}"
+    );
+}
