@@ -10,10 +10,12 @@
 //!    -> control     adaptive law (37)-(40), baselines        (camera twist)
 //! ```
 //!
-//! Implemented: [`target`], [`vanishing`], [`signals`], [`control`]. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel
-//! straight edges), [`sim`] (true camera, world, oracle, renderer:
-//! the only place that knows the true intrinsics), [`scenario`] (TOML files) and
-//! [`bridge`] (OpenCV, kept at the edge).
+//! [`pipeline`] chains the first three for one frame (taught once from the desired image);
+//! [`closed_loop`] runs a scenario (measure, command, move, log); [`overlay`] describes an
+//! annotated frame. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight
+//! edges), [`sim`] (true camera, world, oracle, renderer: the only place that knows the
+//! true intrinsics), [`scenario`] (TOML files) and [`bridge`] (OpenCV, kept at the edge:
+//! line and blob detection, image and video I/O, drawing).
 
 // `!(x > limit)` is written on purpose throughout: a NaN must fail every check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]

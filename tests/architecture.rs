@@ -4,7 +4,13 @@
 
 use std::path::Path;
 
-const PIPELINE: &[&str] = &["src/target", "src/vanishing", "src/signals", "src/control"];
+const PIPELINE: &[&str] = &[
+    "src/target",
+    "src/vanishing",
+    "src/signals",
+    "src/control",
+    "src/pipeline",
+];
 const FORBIDDEN: &[&str] = &["sim::", "TrueCamera", "true_intrinsics", "oracle", "Truth"];
 
 fn sources(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
