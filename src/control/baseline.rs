@@ -76,6 +76,42 @@ impl Default for BaselineParams {
     }
 }
 
+/// What both baselines keep: their nominal calibration and the plane model of the
+/// current desired points (rebuilt when those change).
+#[derive(Debug, Clone)]
+pub struct NominalModel {
+    /// `A_hat`.
+    pub nominal: NominalCalibration,
+    desired_depth: f64,
+    plane: Option<(Vec<PixelPoint>, Option<NominalPlane>)>,
+}
+
+impl NominalModel {
+    /// `params.nominal`, or [`NominalCalibration::typical`] for `width x height` images.
+    pub fn new(params: &BaselineParams, width: u32, height: u32) -> Self {
+        Self {
+            nominal: params.nominal.unwrap_or(NominalCalibration::typical(width, height)),
+            desired_depth: params.desired_depth,
+            plane: None,
+        }
+    }
+
+    /// The plane of these desired points, and whether it was rebuilt for them.
+    pub fn plane(&mut self, desired: &[PixelPoint]) -> (Option<&NominalPlane>, bool) {
+        let stale = self.plane.as_ref().is_none_or(|(d, _)| d.as_slice() != desired);
+        if stale {
+            let plane = NominalPlane::new(&self.nominal, desired, self.desired_depth);
+            self.plane = Some((desired.to_vec(), plane));
+        }
+        (self.plane.as_ref().and_then(|(_, p)| p.as_ref()), stale)
+    }
+
+    /// Forget the plane.
+    pub fn reset(&mut self) {
+        self.plane = None;
+    }
+}
+
 /// The nominal plane model built from the desired points: `n_hat*`, `m_i*`, `Z_hat_i*`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct NominalPlane {

@@ -14,9 +14,9 @@
 //! law), at the desired ones, or their mean ([`DepthEstimate`]). Depths: see
 //! [`super::baseline`]. With `A_hat = A` and true depths this is the textbook law.
 
-use super::baseline::{BaselineParams, DepthEstimate, NominalCalibration, NominalPlane};
+use super::baseline::{BaselineParams, DepthEstimate, NominalModel};
 use super::{Command, Controller, Saturation};
-use crate::geometry::{PixelPoint, Vec3};
+use crate::geometry::Vec3;
 use crate::signals::Signals;
 use nalgebra::{DMatrix, DVector};
 
@@ -24,9 +24,8 @@ use nalgebra::{DMatrix, DVector};
 #[derive(Debug, Clone)]
 pub struct Ibvs {
     params: BaselineParams,
-    nominal: NominalCalibration,
+    model: NominalModel,
     saturation: Saturation,
-    plane: Option<(Vec<PixelPoint>, NominalPlane)>,
 }
 
 /// The 2x6 interaction matrix of a normalized point `(x, y)` at depth `z`, appended to `l`.
@@ -38,22 +37,11 @@ pub fn push_point_interaction(l: &mut Vec<[f64; 6]>, x: f64, y: f64, z: f64) {
 impl Ibvs {
     /// For `width x height` images.
     pub fn new(params: BaselineParams, saturation: Saturation, width: u32, height: u32) -> Self {
-        let nominal = params.nominal.unwrap_or(NominalCalibration::typical(width, height));
         Self {
+            model: NominalModel::new(&params, width, height),
             params,
-            nominal,
             saturation,
-            plane: None,
         }
-    }
-
-    fn plane(&mut self, desired: &[PixelPoint]) -> Option<&NominalPlane> {
-        let stale = self.plane.as_ref().is_none_or(|(d, _)| d.as_slice() != desired);
-        if stale {
-            self.plane =
-                NominalPlane::new(&self.nominal, desired, self.params.desired_depth).map(|p| (desired.to_vec(), p));
-        }
-        self.plane.as_ref().map(|(_, p)| p)
     }
 }
 
@@ -66,9 +54,9 @@ impl Controller for Ibvs {
         let Some(current) = signals.points.clone() else {
             return Command::hold(format!("no target points: {:?}", signals.status));
         };
-        let (nominal, depth, gain) = (self.nominal, self.params.depth, self.params.gain);
+        let (nominal, depth, gain) = (self.model.nominal, self.params.depth, self.params.gain);
         let g_n = signals.g_n;
-        let Some(plane) = self.plane(&signals.desired_points) else {
+        let (Some(plane), _) = self.model.plane(&signals.desired_points) else {
             return Command::hold("the desired points give no plane in front of the nominal camera");
         };
         let n = plane.desired_normalized.len();
@@ -120,6 +108,6 @@ impl Controller for Ibvs {
     }
 
     fn reset(&mut self) {
-        self.plane = None;
+        self.model.reset();
     }
 }

@@ -21,30 +21,27 @@
 //! normal is closest to the previous frame's is kept, starting from the nominal plane's
 //! `n_hat*` (see [`super::baseline`]).
 
-use super::baseline::{BaselineParams, NominalCalibration, NominalPlane};
+use super::baseline::{BaselineParams, NominalModel};
 use super::{Command, Controller, Saturation};
-use crate::geometry::{decompose, so3, Mat3, PixelPoint, Vec3};
+use crate::geometry::{decompose, so3, Mat3, Vec3};
 use crate::signals::Signals;
 
 /// The 2.5D baseline.
 #[derive(Debug, Clone)]
 pub struct TwoHalfD {
     params: BaselineParams,
-    nominal: NominalCalibration,
+    model: NominalModel,
     saturation: Saturation,
-    plane: Option<(Vec<PixelPoint>, NominalPlane)>,
     previous_normal: Option<Vec3>,
 }
 
 impl TwoHalfD {
     /// For `width x height` images.
     pub fn new(params: BaselineParams, saturation: Saturation, width: u32, height: u32) -> Self {
-        let nominal = params.nominal.unwrap_or(NominalCalibration::typical(width, height));
         Self {
+            model: NominalModel::new(&params, width, height),
             params,
-            nominal,
             saturation,
-            plane: None,
             previous_normal: None,
         }
     }
@@ -59,16 +56,15 @@ impl Controller for TwoHalfD {
         let (Some(_), Some(g_n)) = (signals.points.as_ref(), signals.g_n) else {
             return Command::hold(format!("no target homography: {:?}", signals.status));
         };
-        let stale = self.plane.as_ref().is_none_or(|(d, _)| *d != signals.desired_points);
-        if stale {
-            self.plane = NominalPlane::new(&self.nominal, &signals.desired_points, self.params.desired_depth)
-                .map(|p| (signals.desired_points.clone(), p));
+        let nominal = self.model.nominal;
+        let (plane, rebuilt) = self.model.plane(&signals.desired_points);
+        if rebuilt {
             self.previous_normal = None;
         }
-        let Some((_, plane)) = self.plane.as_ref() else {
+        let Some(plane) = plane else {
             return Command::hold("the desired points give no plane in front of the nominal camera");
         };
-        let Some(h) = plane.euclidean_homography(&self.nominal, &g_n) else {
+        let Some(h) = plane.euclidean_homography(&nominal, &g_n) else {
             return Command::hold("the nominal homography is singular");
         };
         let solutions = decompose::decompose(&h, &plane.desired_normalized);
@@ -89,8 +85,8 @@ impl Controller for TwoHalfD {
         let (Some(p1), Some(q1)) = (signals.servo_point, signals.desired_servo_point) else {
             return Command::hold("no servo point");
         };
-        let m1 = self.nominal.normalized(&p1);
-        let ms1 = self.nominal.normalized(&q1);
+        let m1 = nominal.normalized(&p1);
+        let ms1 = nominal.normalized(&q1);
         let ratio = (h * ms1)[2];
         if !(ratio > 0.0 && ratio.is_finite()) {
             return Command::hold("the depth ratio of O_1 is not positive");
@@ -105,7 +101,7 @@ impl Controller for TwoHalfD {
     }
 
     fn reset(&mut self) {
-        self.plane = None;
+        self.model.reset();
         self.previous_normal = None;
     }
 }
