@@ -1,7 +1,7 @@
 //! `avs simulate` through the binary.
 
 mod binary;
-use binary::{avs, fails_with, no_panic, temp_dir};
+use binary::{avs, fails_with, succeeds, temp_dir};
 
 /// The columns the closed-loop issue requires, in this order, at the start of `log.csv`.
 const REQUIRED: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,alpha1_meas,alpha1_true,\
@@ -11,14 +11,11 @@ ms_detect,ms_vp,ms_signals,ms_control,ms_render";
 #[test]
 fn ideal_simulation_writes_the_log_and_the_summary() {
     let dir = temp_dir("simulate-ideal");
-    let out = avs()
-        .args(["simulate", "--measure", "ideal", "--scenario", "rot90-z", "--out"])
-        .arg(&dir)
-        .output()
-        .unwrap();
-    no_panic(&out);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stdout = succeeds(
+        avs()
+            .args(["simulate", "--measure", "ideal", "--scenario", "rot90-z", "--out"])
+            .arg(&dir),
+    );
     assert!(stdout.contains("converged at frame"), "{stdout}");
     let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
     let mut lines = log.lines();
@@ -90,18 +87,15 @@ fn pixel_simulation_writes_plots_frames_and_the_overlay_video() {
     )
     .unwrap();
     let video = dir.join("overlay.avi");
-    let out = avs()
-        .args(["simulate", "--quiet", "--save-frames", "--scenario"])
-        .arg(&scenario)
-        .arg("--video")
-        .arg(&video)
-        .arg("--out")
-        .arg(&dir)
-        .output()
-        .unwrap();
-    no_panic(&out);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stdout = succeeds(
+        avs()
+            .args(["simulate", "--quiet", "--save-frames", "--scenario"])
+            .arg(&scenario)
+            .arg("--video")
+            .arg(&video)
+            .arg("--out")
+            .arg(&dir),
+    );
     assert!(stdout.contains("mean ms per frame: render"), "{stdout}");
     let log = std::fs::read_to_string(dir.join("log.csv")).unwrap();
     assert_eq!(log.lines().count(), 61, "header and 60 frames");

@@ -8,6 +8,7 @@
 //! * `path.png`: the camera's path in the desired frame `F*`, with the target.
 
 use super::{FrameRecord, Summary};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -56,33 +57,17 @@ fn lin_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-/// One log-scale time series panel.
-fn log_panel(
-    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
-    title: &str,
-    t_end: f64,
+/// The series of a panel as lines with a legend (points with `keep(value)` only).
+fn draw_lines<'a, Y>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, Cartesian2d<RangedCoordf64, Y>>,
     series: &[Series],
-) -> std::result::Result<(), String> {
-    let (lo, hi) = log_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t_end.max(1e-6), (lo..hi).log_scale())
-        .map_err(|e| e.to_string())?;
-    chart
-        .configure_mesh()
-        .x_desc("t (s)")
-        .y_label_formatter(&|y| format!("{y:.0e}"))
-        .draw()
-        .map_err(|e| e.to_string())?;
+    keep: impl Fn(f64) -> bool,
+) -> std::result::Result<(), String>
+where
+    Y: Ranged<ValueType = f64>,
+{
     for (name, color, points) in series {
-        let pts: Vec<(f64, f64)> = points
-            .iter()
-            .copied()
-            .filter(|p| p.1 > 0.0 && p.1.is_finite())
-            .collect();
+        let pts: Vec<(f64, f64)> = points.iter().copied().filter(|p| keep(p.1)).collect();
         let c = *color;
         chart
             .draw_series(LineSeries::new(pts, c.stroke_width(2)))
@@ -95,10 +80,43 @@ fn log_panel(
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .draw()
-        .map_err(|e| e.to_string())?;
-    Ok(())
+        .map_err(|e| e.to_string())
 }
 
+fn panel_builder<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut builder = ChartBuilder::on(area);
+    builder
+        .caption(title, ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(30)
+        .y_label_area_size(70);
+    builder
+}
+
+/// One log-scale time series panel.
+fn log_panel(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    title: &str,
+    t_end: f64,
+    series: &[Series],
+) -> std::result::Result<(), String> {
+    let (lo, hi) = log_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
+    let mut chart = panel_builder(area, title)
+        .build_cartesian_2d(0.0..t_end.max(1e-6), (lo..hi).log_scale())
+        .map_err(|e| e.to_string())?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_label_formatter(&|y| format!("{y:.0e}"))
+        .draw()
+        .map_err(|e| e.to_string())?;
+    draw_lines(&mut chart, series, |v| v > 0.0 && v.is_finite())
+}
+
+/// One linear time series panel.
 fn lin_panel(
     area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
     title: &str,
@@ -106,11 +124,7 @@ fn lin_panel(
     series: &[Series],
 ) -> std::result::Result<(), String> {
     let (lo, hi) = lin_range(series.iter().flat_map(|s| s.2.iter().map(|p| p.1)));
-    let mut chart = ChartBuilder::on(area)
-        .caption(title, ("sans-serif", 18))
-        .margin(10)
-        .x_label_area_size(30)
-        .y_label_area_size(70)
+    let mut chart = panel_builder(area, title)
         .build_cartesian_2d(0.0..t_end.max(1e-6), lo..hi)
         .map_err(|e| e.to_string())?;
     chart
@@ -118,21 +132,7 @@ fn lin_panel(
         .x_desc("t (s)")
         .draw()
         .map_err(|e| e.to_string())?;
-    for (name, color, points) in series {
-        let c = *color;
-        chart
-            .draw_series(LineSeries::new(points.iter().copied(), c.stroke_width(2)))
-            .map_err(|e| e.to_string())?
-            .label(*name)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| e.to_string())?;
-    Ok(())
+    draw_lines(&mut chart, series, f64::is_finite)
 }
 
 const COLORS: [RGBColor; 6] = [

@@ -35,3 +35,11 @@ pub fn fails_with(args: &[&str], expected: &str) {
         "avs {args:?}: expected '{expected}' in: {stderr}"
     );
 }
+
+/// Run a prepared `avs` command: it must succeed without a panic; returns its stdout.
+pub fn succeeds(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    no_panic(&out);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
