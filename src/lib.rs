@@ -11,7 +11,8 @@
 //! ```
 //!
 //! [`pipeline`] chains the first three for one frame (taught once from the desired image);
-//! [`closed_loop`] runs a scenario (measure, command, move, log); [`overlay`] describes an
+//! [`closed_loop`] runs a scenario (measure, command, move, log); [`study`] runs a seeded
+//! Monte-Carlo study of the closed loop (`avs bench`); [`overlay`] describes an
 //! annotated frame. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight
 //! edges), [`sim`] (true camera, world, oracle, renderer: the only place that knows the
 //! true intrinsics), [`scenario`] (TOML files) and [`bridge`] (OpenCV, kept at the edge:
@@ -30,5 +31,6 @@ pub mod pipeline;
 pub mod scenario;
 pub mod signals;
 pub mod sim;
+pub mod study;
 pub mod target;
 pub mod vanishing;

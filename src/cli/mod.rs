@@ -1,5 +1,6 @@
 //! The `avs` command line: one submodule per subcommand.
 
+pub mod bench;
 pub mod live;
 pub mod process;
 pub mod render;
@@ -32,6 +33,9 @@ pub enum Command {
     Target(target::TargetArgs),
     /// A live camera (or a video standing in for one), with a window or headless.
     Live(live::LiveArgs),
+    /// A seeded Monte-Carlo study of every controller over random cameras and starts
+    /// (`avs bench merge DIR...` combines shards).
+    Bench(bench::BenchArgs),
 }
 
 /// Run the command line.
@@ -54,5 +58,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Process(args) => process::run(&args),
         Command::Target(args) => target::run(&args),
         Command::Live(args) => live::run(&args),
+        Command::Bench(args) => bench::run(&args),
     }
 }

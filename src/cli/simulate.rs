@@ -45,7 +45,7 @@ pub fn parse_controller(s: &str) -> Result<ControllerKind, String> {
     })
 }
 
-fn parse_measure(s: &str) -> Result<Measure, String> {
+pub fn parse_measure(s: &str) -> Result<Measure, String> {
     match s {
         "ideal" => Ok(Measure::Ideal),
         "pixels" => Ok(Measure::Pixels),

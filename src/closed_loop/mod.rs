@@ -28,7 +28,7 @@ use crate::sim::{ideal, lyapunov, TrueCamera, Truth, World};
 use std::time::Instant;
 
 /// Where the controller's signals come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Measure {
     /// The oracle's exact signals (no rendering).

@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSansMono.ttf");
 const SIZE: (u32, u32) = (960, 540);
 
-fn register_font() {
+pub(crate) fn register_font() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
         // The only font the plots use, embedded: a fresh machine needs no font packages.
@@ -135,7 +135,7 @@ fn lin_panel(
     draw_lines(&mut chart, series, f64::is_finite)
 }
 
-const COLORS: [RGBColor; 6] = [
+pub(crate) const COLORS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),

@@ -420,6 +420,12 @@ impl Scenario {
         Ok(s)
     }
 
+    /// Check every value of a scenario built or edited in code, as [`Scenario::parse`] does
+    /// for a file (`origin` names it in messages).
+    pub fn check(&self, origin: &str) -> Result<(), ScenarioError> {
+        self.validate(origin)
+    }
+
     fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
         let range = |key: &str, value: f64, ok: bool, expected: &str| {
             if ok && value.is_finite() {

@@ -1,0 +1,176 @@
+//! `avs bench`: the seeded Monte-Carlo study, and `avs bench merge` of its shards.
+//!
+//! A whole study writes `trials.json` (every trial and outcome), `report.md`,
+//! `report.json` and `report.png` into `--out`. A shard (`--shard I/N`) writes only its
+//! `trials.json`; `avs bench merge DIR...` reads the shards' and writes the whole report.
+
+use super::simulate::{parse_controller, write_atomic};
+use anyhow::{bail, Context};
+use avs::closed_loop::Measure;
+use avs::control::ControllerKind;
+use avs::study::{self, Report, Shard, ShardResults, StudyParams};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `avs bench`.
+#[derive(Debug, clap::Args)]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct BenchArgs {
+    /// `merge`, or nothing to run a study.
+    #[command(subcommand)]
+    pub merge: Option<BenchCommand>,
+    /// The study.
+    #[command(flatten)]
+    pub run: RunArgs,
+}
+
+/// `avs bench` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchCommand {
+    /// Combine the shards of one study (their output folders) into its report.
+    Merge(MergeArgs),
+}
+
+/// Arguments of a study.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Number of trials.
+    #[arg(long, default_value_t = 200)]
+    pub trials: usize,
+    /// Comma-separated controllers (default: all).
+    #[arg(long, value_delimiter = ',', value_parser = parse_controller)]
+    pub controllers: Vec<ControllerKind>,
+    /// `ideal` (the oracle's signals) or `pixels` (rendered frames through the pipeline).
+    #[arg(long, default_value = "ideal", value_parser = super::simulate::parse_measure)]
+    pub measure: Measure,
+    /// The study's seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Length of each run, s (default 60 on ideal measurement, 20 on pixels).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Run only slice I of N of the trials (writes `trials.json` for `avs bench merge`).
+    #[arg(long, value_parser = Shard::parse)]
+    pub shard: Option<Shard>,
+    /// Output folder.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Arguments of `avs bench merge`.
+#[derive(Debug, clap::Args)]
+pub struct MergeArgs {
+    /// The shards' output folders (each with its `trials.json`).
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Output folder of the merged report.
+    #[arg(long, default_value = "out/bench")]
+    pub out: PathBuf,
+}
+
+/// Run `avs bench`.
+pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    match &args.merge {
+        Some(BenchCommand::Merge(m)) => merge(m),
+        None => run_study(&args.run),
+    }
+}
+
+fn run_study(args: &RunArgs) -> anyhow::Result<()> {
+    let duration_s = args.duration.unwrap_or(StudyParams::default_duration(args.measure));
+    if !(duration_s > 0.0 && duration_s <= 3600.0) {
+        bail!("--duration {duration_s}: must be in (0, 3600] seconds");
+    }
+    let params = StudyParams {
+        trials: args.trials,
+        controllers: if args.controllers.is_empty() {
+            ControllerKind::ALL.to_vec()
+        } else {
+            args.controllers.clone()
+        },
+        measure: args.measure,
+        seed: args.seed,
+        duration_s,
+    };
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    create_dir(&args.out)?;
+    let runs = shard.range(params.trials).len() * params.controllers.len();
+    let bar = if args.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::with_draw_target(Some(runs as u64), indicatif::ProgressDrawTarget::stderr())
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs  eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    eprintln!(
+        "avs bench: {} (trials {:?} of {}, {} runs on {} threads)",
+        params.command(),
+        shard.range(params.trials),
+        params.trials,
+        runs,
+        rayon::current_num_threads()
+    );
+    let results = study::run(&params, shard, &|| bar.inc(1)).map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    write_results(&args.out, &results)?;
+    if shard == Shard::WHOLE {
+        write_report(&args.out, &results)
+    } else {
+        eprintln!(
+            "shard {}/{} written to {}; combine the shards with `avs bench merge DIR...`",
+            shard.index,
+            shard.count,
+            args.out.join("trials.json").display()
+        );
+        Ok(())
+    }
+}
+
+fn merge(args: &MergeArgs) -> anyhow::Result<()> {
+    let mut parts = Vec::new();
+    for dir in &args.dirs {
+        let path = dir.join("trials.json");
+        let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let part: ShardResults =
+            serde_json::from_str(&text).with_context(|| format!("{}: not a study's trials.json", path.display()))?;
+        parts.push(part);
+    }
+    let results = study::merge(parts).map_err(anyhow::Error::msg)?;
+    create_dir(&args.out)?;
+    write_results(&args.out, &results)?;
+    write_report(&args.out, &results)
+}
+
+fn create_dir(dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the output folder {}", dir.display()))
+}
+
+fn write_results(dir: &Path, results: &ShardResults) -> anyhow::Result<()> {
+    let text = serde_json::to_string_pretty(results).context("trials.json")?;
+    write_atomic(&dir.join("trials.json"), &text)
+}
+
+fn write_report(dir: &Path, results: &ShardResults) -> anyhow::Result<()> {
+    let report = Report::new(results);
+    write_atomic(&dir.join("report.md"), &report.markdown())?;
+    let json = serde_json::to_string_pretty(&report).context("report.json")?;
+    write_atomic(&dir.join("report.json"), &json)?;
+    // Drawn next to its place and renamed, so a half-drawn plot never replaces a whole one.
+    let png = dir.join("report.png");
+    let tmp = dir.join("report.tmp.png");
+    study::plots::write(&tmp, &report).map_err(|e| anyhow::anyhow!("cannot write {}: {e}", png.display()))?;
+    std::fs::rename(&tmp, &png).with_context(|| format!("cannot write {}", png.display()))?;
+    println!("{}", report.results_markdown());
+    eprintln!(
+        "report: {}, {}, {} (trials: {})",
+        dir.join("report.md").display(),
+        dir.join("report.json").display(),
+        png.display(),
+        dir.join("trials.json").display()
+    );
+    Ok(())
+}

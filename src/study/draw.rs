@@ -1,0 +1,362 @@
+//! The random trials of a study: a true camera, a world, a start and a sensor, each drawn
+//! from the trial's own seed (so any slice of a study can be run anywhere).
+//!
+//! | what | drawn |
+//! |---|---|
+//! | focal `a1` | uniform 300-1500 px |
+//! | aspect `a3 / a1` | uniform 0.8-1.25 |
+//! | principal point `(a4, a5)` | uniform in the central half of the 640x480 image |
+//! | skew `a2` | uniform within +-5% of `a1` |
+//! | start: rotation angle | uniform 0-150 degrees |
+//! | start: rotation axis, translation | uniform axis; uniform in a ball of 0.6 m around the desired pose; redrawn until the target is in view |
+//! | world | alcove or floor (two or four line families), variation 0.5, clutter 0-0.5 |
+//! | target | marked disks (dark or light) or, one trial in four, an AprilTag 36h11 |
+//! | desired pose | 1 m from the target, tilted up to 15 degrees |
+//! | sensor | noise sigma 0.5-3 gray levels, blur 0.3-1 px, gain 0.6-1.2, uneven light 0-0.4, vignetting 0-0.3 |
+//!
+//! The angle is drawn first and kept, so the angles stay uniform however often the view
+//! constraint sends the axis back (large angles end up mostly about the optical axis).
+//! A start is kept when the target is in view: on ideal measurement its four
+//! points are in front of the camera and inside the image; on pixels the whole plate is in
+//! the image, big enough to measure (disks at least 4 px in radius, a marker at least 40 px
+//! across), and every line family of the world shows at least 300 px of resolvable edges,
+//! in the desired view and at the start (a setting whose desired view fails this is
+//! redrawn). The sensor is drawn on ideal measurement too, and unused.
+
+use super::StudyParams;
+use crate::closed_loop::Measure;
+use crate::control::NominalCalibration;
+use crate::geometry::{Mat3, Pose, Vec3};
+use crate::scenario::{Scenario, ScenarioError, TargetKindName};
+use crate::sim::world::{Layout, Polarity};
+use crate::sim::{oracle, trajectory, TrueCamera, World};
+use rand::{Rng, SeedableRng};
+
+/// Image size of every trial.
+pub const IMAGE_SIZE: [u32; 2] = [640, 480];
+/// Largest initial translation, m.
+pub const MAX_TRANSLATION_M: f64 = 0.6;
+/// Largest initial rotation, degrees.
+pub const MAX_ROTATION_DEG: f64 = 150.0;
+/// Least resolvable edge length per line family on pixels, px.
+pub const MIN_FAMILY_PX: f64 = 300.0;
+/// Settings (camera, world, sensor) tried before a trial is given up.
+const MAX_SETTINGS: usize = 200;
+/// Starts tried per setting before the setting is redrawn.
+const POSE_DRAWS: usize = 2000;
+
+/// One trial: everything a run needs, from the trial's seed.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Trial {
+    /// Index in the study, `0..trials`.
+    pub index: usize,
+    /// The trial's own seed (world, clutter, sensor noise).
+    pub seed: u64,
+    /// The true `[a1, a2, a3, a4, a5]` (simulator side only).
+    pub camera: [f64; 5],
+    /// World layout.
+    pub layout: Layout,
+    /// `disks` or `marker`.
+    pub target: String,
+    /// `dark` or `light` features.
+    pub polarity: String,
+    /// Desired camera rotation about its own axes, degrees.
+    pub desired_rotation_deg: [f64; 3],
+    /// Start: origin of `F` in `F*`, m.
+    pub position_m: [f64; 3],
+    /// Start: rotation vector of `F` relative to `F*`, degrees.
+    pub rotation_deg: [f64; 3],
+    /// `|position_m|`, m.
+    pub initial_distance_m: f64,
+    /// `|rotation_deg|`, degrees.
+    pub initial_rotation_deg: f64,
+    /// Sensor noise sigma, gray levels.
+    pub noise_sigma: f64,
+    /// Blur sigma, px.
+    pub blur_sigma_px: f64,
+    /// Sensor gain.
+    pub gain: f64,
+    /// Uneven light amplitude.
+    pub uneven_light: f64,
+    /// Vignetting.
+    pub vignetting: f64,
+    /// Clutter density.
+    pub clutter: f64,
+    /// How wrong the baselines' nominal calibration `A_hat` is: `|A^-1 A_hat - I|_2`
+    /// (0 when exact; a focal length 50% off alone gives 0.5).
+    pub calibration_error: f64,
+    /// Draws made until this one was kept.
+    pub draws: usize,
+}
+
+/// The trial seed: SplitMix64 of the study seed and the index, so trials are independent
+/// of how a study is sliced.
+pub fn trial_seed(study_seed: u64, index: usize) -> u64 {
+    let mut z = study_seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(index as u64)
+        .wrapping_add(0x6A09_E667_F3BC_C909);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// `|A^-1 A_hat - I|_2`, the relative error of a calibration guess.
+pub fn calibration_error(a_true: &Mat3, a_hat: &Mat3) -> f64 {
+    let Some(inv) = a_true.try_inverse() else {
+        return f64::INFINITY;
+    };
+    (inv * a_hat - Mat3::identity())
+        .singular_values()
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+}
+
+fn unit_vector(rng: &mut impl Rng) -> Vec3 {
+    loop {
+        let v = Vec3::new(
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        );
+        let n = v.norm();
+        if n > 0.1 && n <= 1.0 {
+            return v / n;
+        }
+    }
+}
+
+impl Trial {
+    /// Draw trial `index` of a study.
+    pub fn draw(params: &StudyParams, index: usize) -> Result<Trial, ScenarioError> {
+        let seed = trial_seed(params.seed, index);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let [w, h] = IMAGE_SIZE;
+        let base = Scenario::load("default")?;
+        // The angle first, kept through every redraw: the start's rotation angle is uniform
+        // over 0-150 degrees whatever the view constraint does to the axes.
+        let angle = rng.gen_range(0.0..MAX_ROTATION_DEG);
+        let mut draws = 0;
+        for _ in 0..MAX_SETTINGS {
+            let f = rng.gen_range(300.0..1500.0);
+            let camera = [
+                f,
+                rng.gen_range(-0.05..0.05) * f,
+                f * rng.gen_range(0.8..1.25),
+                rng.gen_range(0.25..0.75) * w as f64,
+                rng.gen_range(0.25..0.75) * h as f64,
+            ];
+            let layout = if rng.gen_bool(0.5) {
+                Layout::Alcove
+            } else {
+                Layout::Floor
+            };
+            let target = if rng.gen_bool(0.25) { "marker" } else { "disks" };
+            let polarity = if rng.gen_bool(0.25) { "light" } else { "dark" };
+            let tilt = unit_vector(&mut rng) * rng.gen_range(0.0..15.0);
+            let a_true = crate::geometry::Intrinsics::new(camera).matrix();
+            let a_hat = NominalCalibration::typical(w, h).0.matrix();
+            let mut trial = Trial {
+                index,
+                seed,
+                camera,
+                layout,
+                target: target.into(),
+                polarity: polarity.into(),
+                desired_rotation_deg: [tilt[0], tilt[1], 0.0],
+                position_m: [0.0; 3],
+                rotation_deg: [0.0; 3],
+                initial_distance_m: 0.0,
+                initial_rotation_deg: angle,
+                noise_sigma: rng.gen_range(0.5..3.0),
+                blur_sigma_px: rng.gen_range(0.3..1.0),
+                gain: rng.gen_range(0.6..1.2),
+                uneven_light: rng.gen_range(0.0..0.4),
+                vignetting: rng.gen_range(0.0..0.3),
+                clutter: rng.gen_range(0.0..0.5),
+                calibration_error: calibration_error(&a_true, &a_hat),
+                draws: 0,
+            };
+            let Ok(scenario) = trial.scenario_from(base.clone(), params) else {
+                continue;
+            };
+            let Ok(world) = scenario.world() else {
+                continue;
+            };
+            let true_camera = scenario.true_camera();
+            if params.measure == Measure::Pixels && !in_view_on_pixels(&world, &true_camera, &world.desired_from_world)
+            {
+                continue;
+            }
+            // The start: axis and translation redrawn until the target is in view.
+            for _ in 0..POSE_DRAWS {
+                draws += 1;
+                let position = unit_vector(&mut rng) * (MAX_TRANSLATION_M * rng.gen::<f64>().cbrt());
+                let rotation = unit_vector(&mut rng) * angle;
+                let start = trajectory::desired_from_camera(position.into(), rotation.into()).inverse()
+                    * world.desired_from_world;
+                let seen = match params.measure {
+                    Measure::Ideal => points_in_view(&world, &true_camera, &start),
+                    Measure::Pixels => in_view_on_pixels(&world, &true_camera, &start),
+                };
+                if !seen {
+                    continue;
+                }
+                trial.position_m = position.into();
+                trial.rotation_deg = rotation.into();
+                trial.initial_distance_m = position.norm();
+                trial.draws = draws;
+                // A start the scenario rules refuse is redrawn.
+                if trial.scenario_from(base.clone(), params).is_ok() {
+                    return Ok(trial);
+                }
+            }
+        }
+        Err(ScenarioError::Range {
+            origin: format!("trial {index}"),
+            key: "initial".into(),
+            value: format!("{draws} draws"),
+            expected: "a start with the target in view".into(),
+        })
+    }
+
+    /// The trial as a scenario (the study's duration, 30 frames/s).
+    pub fn scenario(&self, params: &StudyParams) -> Result<Scenario, ScenarioError> {
+        self.scenario_from(Scenario::load("default")?, params)
+    }
+
+    /// The trial on the default scenario's remaining settings (controller gains, limits).
+    fn scenario_from(&self, mut s: Scenario, params: &StudyParams) -> Result<Scenario, ScenarioError> {
+        s.name = format!("trial-{:04}", self.index);
+        s.duration_s = params.duration_s;
+        s.seed = self.seed;
+        s.camera.width = IMAGE_SIZE[0];
+        s.camera.height = IMAGE_SIZE[1];
+        s.camera.a = self.camera;
+        s.desired.distance_m = 1.0;
+        s.desired.rotation_deg = self.desired_rotation_deg;
+        s.initial.position_m = self.position_m;
+        s.initial.rotation_deg = self.rotation_deg;
+        s.world.layout = self.layout;
+        s.world.variation = 0.5;
+        s.target.kind = if self.target == "marker" {
+            TargetKindName::Marker
+        } else {
+            TargetKindName::Disks
+        };
+        s.target.polarity = if self.polarity == "light" {
+            Polarity::Light
+        } else {
+            Polarity::Dark
+        };
+        let r = &mut s.render;
+        r.noise_sigma = self.noise_sigma;
+        r.blur_sigma_px = self.blur_sigma_px;
+        r.gain = self.gain;
+        r.uneven_light = self.uneven_light;
+        r.vignetting = self.vignetting;
+        r.clutter = self.clutter;
+        s.check(&s.name)?;
+        Ok(s)
+    }
+}
+
+/// On pixels: the whole plate and every line family in view.
+fn in_view_on_pixels(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    plate_in_view(world, camera, camera_from_world) && families_in_view(world, camera, camera_from_world)
+}
+
+/// The four target points in front of the camera and inside the image.
+fn points_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    world.target_points_in_world.iter().all(|o| {
+        let m = camera_from_world.transform_point(o);
+        m[2] > 0.1
+            && camera
+                .project(&m)
+                .is_some_and(|p| p.u >= 0.0 && p.v >= 0.0 && p.u <= w - 1.0 && p.v <= h - 1.0)
+    })
+}
+
+/// The whole plate in the image (2 px in) and the features big enough to measure.
+fn plate_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let half = world.target.plate_half();
+    let corners = [(-half, -half), (half, -half), (half, half), (-half, half)].map(|(x, y)| Vec3::new(x, y, 0.0));
+    let inside = corners.iter().all(|c| {
+        let m = camera_from_world.transform_point(c);
+        m[2] > 0.1
+            && camera
+                .project(&m)
+                .is_some_and(|p| p.u >= 2.0 && p.v >= 2.0 && p.u <= w - 3.0 && p.v <= h - 3.0)
+    });
+    let focal = camera.true_intrinsics().a[0].min(camera.true_intrinsics().a[2]);
+    let big_enough = world.target_points_in_world.iter().all(|o| {
+        let z = camera_from_world.transform_point(o)[2];
+        match &world.target.kind {
+            crate::sim::world::TargetKind::Disks { radius, .. } => focal * radius / z >= 4.0,
+            crate::sim::world::TargetKind::Marker { .. } => focal * world.target.side / z >= 40.0,
+        }
+    });
+    inside && big_enough
+}
+
+/// Every line family of the world with [`MIN_FAMILY_PX`] of resolvable edges in view.
+fn families_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    oracle::visible_family_lengths(world, camera, camera_from_world, 5.0)
+        .iter()
+        .all(|&l| l >= MIN_FAMILY_PX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(measure: Measure) -> StudyParams {
+        StudyParams {
+            trials: 20,
+            measure,
+            ..StudyParams::default()
+        }
+    }
+
+    #[test]
+    fn trial_seeds_are_distinct_and_do_not_depend_on_slicing() {
+        let seeds: std::collections::BTreeSet<u64> = (0..10_000).map(|i| trial_seed(1, i)).collect();
+        assert_eq!(seeds.len(), 10_000);
+        assert_ne!(trial_seed(1, 0), trial_seed(2, 0));
+        let p = params(Measure::Ideal);
+        assert_eq!(Trial::draw(&p, 7).unwrap(), Trial::draw(&p, 7).unwrap());
+    }
+
+    #[test]
+    fn draws_stay_in_their_ranges_and_keep_the_target_in_view() {
+        for measure in [Measure::Ideal, Measure::Pixels] {
+            let p = params(measure);
+            for i in 0..p.trials {
+                let t = Trial::draw(&p, i).unwrap();
+                let [a1, a2, a3, a4, a5] = t.camera;
+                assert!((300.0..1500.0).contains(&a1), "{t:?}");
+                assert!((0.8..1.25).contains(&(a3 / a1)) && a2.abs() <= 0.05 * a1, "{t:?}");
+                assert!((160.0..480.0).contains(&a4) && (120.0..360.0).contains(&a5), "{t:?}");
+                assert!(t.initial_distance_m <= MAX_TRANSLATION_M && t.initial_rotation_deg <= MAX_ROTATION_DEG);
+                let s = t.scenario(&p).unwrap();
+                let world = s.world().unwrap();
+                let start = s.initial_desired_from_camera().inverse() * world.desired_from_world;
+                assert!(points_in_view(&world, &s.true_camera(), &start), "{t:?}");
+                if measure == Measure::Pixels {
+                    assert!(families_in_view(&world, &s.true_camera(), &start), "{t:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn calibration_error_of_a_focal_alone_is_its_relative_error() {
+        let a = crate::geometry::Intrinsics::new([800.0, 0.0, 800.0, 320.0, 240.0]).matrix();
+        let a_hat = crate::geometry::Intrinsics::new([1200.0, 0.0, 1200.0, 320.0, 240.0]).matrix();
+        assert!((calibration_error(&a, &a_hat) - 0.5).abs() < 1e-12);
+        assert!(calibration_error(&a, &a).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,260 @@
+//! `avs bench`: a seeded Monte-Carlo study of the closed loop over random cameras, worlds
+//! and starts, every listed controller on the same trials.
+//!
+//! ```text
+//!  seed, index --> Trial::draw (camera, world, start, sensor) --> Scenario
+//!      --> closed_loop::run, per controller --> Outcome (converged? else why)
+//!  outcomes of every trial --> Report (Markdown table, JSON, plot)
+//! ```
+//!
+//! Each trial is drawn from its own seed ([`draw::trial_seed`]), so a study can be cut into
+//! shards ([`Shard`]) that run anywhere and merge into the report of a single run: the
+//! report is a function of the study's parameters and the trials' outcomes in index order.
+//! The only measured, machine-dependent figure is the time per frame, kept apart from
+//! the seeded results ([`report::Report::timing`]).
+
+pub mod draw;
+pub mod outcome;
+pub mod plots;
+pub mod report;
+
+pub use draw::Trial;
+pub use outcome::{Failure, Outcome};
+pub use report::Report;
+
+use crate::closed_loop::{self, FrameRecord, Measure, RunSpec};
+use crate::control::ControllerKind;
+use rayon::prelude::*;
+
+/// What a study runs.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StudyParams {
+    /// Number of trials.
+    pub trials: usize,
+    /// The controllers, each run on every trial.
+    pub controllers: Vec<ControllerKind>,
+    /// Ideal or pixel measurement.
+    pub measure: Measure,
+    /// The study's seed.
+    pub seed: u64,
+    /// Length of each run, s (30 frames/s).
+    pub duration_s: f64,
+}
+
+impl Default for StudyParams {
+    fn default() -> Self {
+        Self {
+            trials: 200,
+            controllers: ControllerKind::ALL.to_vec(),
+            measure: Measure::Ideal,
+            seed: 1,
+            duration_s: Self::default_duration(Measure::Ideal),
+        }
+    }
+}
+
+impl StudyParams {
+    /// Default run length: 60 s on ideal measurement (cheap; slow baselines get time),
+    /// 20 s on pixels.
+    pub fn default_duration(measure: Measure) -> f64 {
+        match measure {
+            Measure::Ideal => 60.0,
+            Measure::Pixels => 20.0,
+        }
+    }
+
+    /// The command that reproduces the study.
+    pub fn command(&self) -> String {
+        let names: Vec<&str> = self.controllers.iter().map(|c| c.name()).collect();
+        format!(
+            "avs bench --trials {} --measure {} --seed {} --controllers {} --duration {}",
+            self.trials,
+            self.measure.name(),
+            self.seed,
+            names.join(","),
+            self.duration_s
+        )
+    }
+}
+
+/// Slice `index` (1-based) of `count` of a study's trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Shard {
+    /// Which slice, `1..=count`.
+    pub index: usize,
+    /// Number of slices.
+    pub count: usize,
+}
+
+impl Shard {
+    /// The whole study.
+    pub const WHOLE: Shard = Shard { index: 1, count: 1 };
+
+    /// Parse `I/N`.
+    pub fn parse(text: &str) -> Result<Shard, String> {
+        let bad = || format!("shard '{text}': expected I/N with 1 <= I <= N, e.g. 2/8");
+        let (i, n) = text.split_once('/').ok_or_else(bad)?;
+        let (index, count) = (
+            i.trim().parse::<usize>().map_err(|_| bad())?,
+            n.trim().parse::<usize>().map_err(|_| bad())?,
+        );
+        if index == 0 || index > count {
+            return Err(bad());
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// The trial indices of this slice: a contiguous range, the slices of `count` covering
+    /// `0..trials` once.
+    pub fn range(&self, trials: usize) -> std::ops::Range<usize> {
+        let at = |k: usize| k * trials / self.count;
+        at(self.index - 1)..at(self.index)
+    }
+}
+
+/// A trial and every controller's outcome on it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrialResult {
+    /// The draw.
+    pub trial: Trial,
+    /// One per controller, in the study's order.
+    pub outcomes: Vec<Outcome>,
+}
+
+/// What a study (or a shard of it) writes: its parameters, the slice, and the trials.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ShardResults {
+    /// The study.
+    pub study: StudyParams,
+    /// Which slice these are.
+    pub shard: Shard,
+    /// The trials of the slice, in index order.
+    pub trials: Vec<TrialResult>,
+}
+
+/// Run one controller on one trial.
+pub fn run_one(params: &StudyParams, trial: &Trial, controller: ControllerKind) -> Outcome {
+    let scenario = match trial.scenario(params) {
+        Ok(s) => s,
+        Err(e) => return Outcome::not_started(controller, e.to_string()),
+    };
+    let spec = RunSpec::new(scenario, controller, params.measure);
+    let mut records: Vec<FrameRecord> = Vec::with_capacity(spec.scenario.frames());
+    let result = closed_loop::run(&spec, &mut |r: &FrameRecord| {
+        records.push(r.clone());
+        Ok(())
+    });
+    match result {
+        Ok(summary) => Outcome::from_run(controller, &summary, &records),
+        Err(e) => Outcome::not_started(controller, e.to_string()),
+    }
+}
+
+/// Run a slice of a study on every core; `progress` is called once per finished run.
+pub fn run(params: &StudyParams, shard: Shard, progress: &(dyn Fn() + Sync)) -> Result<ShardResults, String> {
+    if params.controllers.is_empty() {
+        return Err("no controller to run".into());
+    }
+    let trials: Vec<Trial> = shard
+        .range(params.trials)
+        .into_par_iter()
+        .map(|i| Trial::draw(params, i).map_err(|e| e.to_string()))
+        .collect::<Result<_, _>>()?;
+    // One job per (trial, controller): long and short runs spread over the cores.
+    let jobs: Vec<(usize, ControllerKind)> = (0..trials.len())
+        .flat_map(|t| params.controllers.iter().map(move |&c| (t, c)))
+        .collect();
+    let outcomes: Vec<Outcome> = jobs
+        .par_iter()
+        .map(|&(t, c)| {
+            let outcome = run_one(params, &trials[t], c);
+            progress();
+            outcome
+        })
+        .collect();
+    let per = params.controllers.len();
+    let trials = trials
+        .into_iter()
+        .zip(outcomes.chunks(per))
+        .map(|(trial, o)| TrialResult {
+            trial,
+            outcomes: o.to_vec(),
+        })
+        .collect();
+    Ok(ShardResults {
+        study: params.clone(),
+        shard,
+        trials,
+    })
+}
+
+/// Combine the slices of one study into the results of the whole study: the same study
+/// parameters everywhere, every trial exactly once.
+pub fn merge(parts: Vec<ShardResults>) -> Result<ShardResults, String> {
+    let Some(first) = parts.first() else {
+        return Err("nothing to merge".into());
+    };
+    let study = first.study.clone();
+    for p in &parts {
+        if p.study != study {
+            return Err(format!(
+                "shards of different studies: '{}' and '{}'",
+                study.command(),
+                p.study.command()
+            ));
+        }
+    }
+    let mut trials: Vec<TrialResult> = parts.into_iter().flat_map(|p| p.trials).collect();
+    trials.sort_by_key(|t| t.trial.index);
+    let mut missing = Vec::new();
+    let mut next = 0;
+    for t in &trials {
+        if t.trial.index < next {
+            return Err(format!("trial {} appears in more than one shard", t.trial.index));
+        }
+        missing.extend(next..t.trial.index);
+        next = t.trial.index + 1;
+    }
+    missing.extend(next..study.trials);
+    if !missing.is_empty() {
+        let shown: Vec<String> = missing.iter().take(10).map(|i| i.to_string()).collect();
+        let more = if missing.len() > 10 { ", ..." } else { "" };
+        return Err(format!(
+            "{} of {} trials missing (trials {}{more}): is a shard left out?",
+            missing.len(),
+            study.trials,
+            shown.join(", ")
+        ));
+    }
+    Ok(ShardResults {
+        study,
+        shard: Shard::WHOLE,
+        trials,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_cover_every_trial_once() {
+        for trials in [0, 1, 7, 200] {
+            for count in 1..=9 {
+                let mut all = Vec::new();
+                for index in 1..=count {
+                    all.extend(Shard { index, count }.range(trials));
+                }
+                assert_eq!(all, (0..trials).collect::<Vec<_>>(), "{trials} trials in {count}");
+            }
+        }
+    }
+
+    #[test]
+    fn shard_syntax() {
+        assert_eq!(Shard::parse("2/8"), Ok(Shard { index: 2, count: 8 }));
+        for bad in ["0/3", "4/3", "3", "a/b", "1/0", ""] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+    }
+}
