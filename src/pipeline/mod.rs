@@ -83,6 +83,7 @@ pub struct FrameOutput {
 }
 
 /// The taught chain.
+#[derive(Clone)]
 pub struct Pipeline {
     params: Params,
     model: TargetModel,
