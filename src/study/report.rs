@@ -242,7 +242,16 @@ impl Report {
              final rotation deg, median / worst | final translation mm, median / worst | target left image | \
              path / straight line, median |\n|---|---|---|---|---|---|---|---|\n",
         );
-        let num = |x: Option<f64>, digits: usize| x.map_or("-".to_string(), |v| format!("{v:.digits$}"));
+        // Fixed decimals, or two significant digits for what they would show as zero.
+        let num = |x: Option<f64>, digits: usize| {
+            x.map_or("-".to_string(), |v| {
+                if v != 0.0 && v.abs() < 0.5 * 10f64.powi(-(digits as i32)) {
+                    format!("{v:.1e}")
+                } else {
+                    format!("{v:.digits$}")
+                }
+            })
+        };
         let pair =
             |p: (Option<f64>, Option<f64>), digits: usize| format!("{} / {}", num(p.0, digits), num(p.1, digits));
         for r in &self.results {
