@@ -11,8 +11,8 @@
 //! | `vanishing-lost` | the loop holds at the end for lack of `R_bar` (too few vanishing points) |
 //! | `signals-invalid` | the loop holds at the end for another reason (degenerate target, `G_n` not rank one, a depth not positive) |
 //! | `controller-hold` | the loop holds at the end on valid signals: the law refused them (2.5D: the homography has no physical decomposition under its nominal `A_hat`) |
-//! | `settled-off-goal` | the camera has stopped (median speed over the last second below 1 mm/s and 0.05 deg/s) away from the goal |
-//! | `still-moving` | none of the above: the run ended before it converged |
+//! | `settled-off-goal` | the camera has stopped (median speed over the last second below 1 mm/s and 0.05 deg/s) away from the goal, and its errors no longer shrink (the last second's median point and rotation errors both above 90% of the second before's) |
+//! | `still-moving` | none of the above: the run ended on its way (or still creeping in) before it converged |
 //! | `not-started` | the desired view could not be taught (pixels) or the world not built |
 
 use crate::closed_loop::{FrameRecord, Summary};
@@ -189,11 +189,17 @@ pub fn classify(summary: &Summary, records: &[FrameRecord]) -> Failure {
             _ => Failure::SignalsInvalid,
         };
     }
-    let window = &records[records.len().saturating_sub((summary.fps.round() as usize).max(1))..];
+    let second = (summary.fps.round() as usize).max(1);
+    let window = &records[records.len().saturating_sub(second)..];
+    let before = &records[records.len().saturating_sub(2 * second)..records.len().saturating_sub(second)];
     let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
     let speed = median(window.iter().map(|r| norm(&r.twist[..3])).collect());
     let rate = median(window.iter().map(|r| norm(&r.twist[3..])).collect());
-    if speed < 1e-3 && rate < 0.05f64.to_radians() {
+    let med = |rs: &[FrameRecord], f: fn(&FrameRecord) -> f64| median(rs.iter().map(f).collect());
+    // NaN (no second before) counts as not shrinking.
+    let shrinking = |f: fn(&FrameRecord) -> f64| med(window, f) < 0.9 * med(before, f);
+    let creeping = shrinking(|r| r.point_err_px) || shrinking(|r| r.rot_err_deg);
+    if speed < 1e-3 && rate < 0.05f64.to_radians() && !creeping {
         Failure::SettledOffGoal
     } else {
         Failure::StillMoving
