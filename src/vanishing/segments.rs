@@ -13,7 +13,7 @@
 //! default; the others stay selectable ([`crate::bridge::lines::LineDetector`]).
 //!
 //! **Re-measurement.** Across the segment, long profiles are sampled every `spacing` px
-//! along it; on each, [`crate::edge::locate_edge`] finds the edge (within `search` px of
+//! along it; on each, [`crate::edge::locate_edge_on`] finds the edge (within `search` px of
 //! the line when tracking) and puts it at the area under the normalized step, in a window
 //! centred on the edge and narrower than the gap to the next edge (thin bands of a far
 //! stripe pattern would otherwise bias it). A robust total-least-squares line through the
@@ -22,10 +22,16 @@
 //! the centroid has variance `sigma^2 / k` and the angle `sigma^2 / S_tt`, uncorrelated.
 //! Profiles whose step has the other polarity, or none, are dropped (a segment ends, or
 //! crosses another edge).
+//!
+//! **Cost.** This is most of the stage's time when tracking: the default scenario's frame
+//! re-measures about 190 segments with 3600 profiles. Each profile is sampled only where
+//! [`crate::edge::locate_edge_on`] reads it, in fixed point ([`crate::edge::Profile`]),
+//! which took tracking from 2.6 to 1.2 ms per 640x480 frame with the same edges to
+//! `1e-8` px (`cargo bench --bench vanishing -- track`).
 
 use super::{Params, VanishingError};
 use crate::bridge::lines;
-use crate::edge::{bilinear, fit_line_robust, locate_edge, Line2};
+use crate::edge::{fit_line_robust, locate_edge_on, Line2, Profile};
 use crate::geometry::PixelPoint;
 use image::GrayImage;
 
@@ -116,41 +122,34 @@ fn measure_with(
     let margin = params.end_margin.min(0.25 * len);
     let usable = len - 2.0 * margin;
     let count = ((usable / params.profile_spacing) as usize + 1).clamp(4, max_profiles.max(4));
-    let mut wide = vec![0.0; (2 * reach + 1) as usize];
+    let mut profile = Profile::in_image(image, (2 * reach + 1) as usize, step);
     let mut points = Vec::with_capacity(count);
     let mut contrasts = Vec::with_capacity(count);
     for k in 0..count {
         let s = margin + usable * (k as f64 + 0.5) / count as f64;
         let (pu, pv) = (a.u + s * tu, a.v + s * tv);
-        let mut inside = true;
-        for (i, slot) in wide.iter_mut().enumerate() {
-            let t = (i as i64 - reach) as f64 * step;
-            match bilinear(image, PixelPoint::new(pu + t * nu, pv + t * nv)) {
-                Some(g) => *slot = g,
-                None => {
-                    inside = false;
-                    break;
-                }
-            }
-        }
-        if !inside {
+        if !profile.place(PixelPoint::new(pu, pv), (nu, nv)) {
             continue;
         }
-        let Some(edge) = locate_edge(&wide, step, search.max(1.0), w, params.min_edge_contrast) else {
+        let Some(edge) = locate_edge_on(&mut profile, search.max(1.0), w, params.min_edge_contrast) else {
             continue;
         };
         let t = edge.offset;
         points.push((pu + t * nu, pv + t * nv));
         contrasts.push(edge.contrast);
     }
-    // One polarity: keep the profiles that agree with the majority.
+    // One polarity: keep the profiles that agree with the majority (in place).
     let positive = contrasts.iter().filter(|c| **c > 0.0).count();
     let sign = if 2 * positive >= contrasts.len() { 1.0 } else { -1.0 };
-    let (points, contrasts): (Vec<_>, Vec<_>) = points
-        .into_iter()
-        .zip(contrasts)
-        .filter(|(_, c)| c * sign > 0.0)
-        .unzip();
+    let mut agreeing = 0;
+    for j in 0..points.len() {
+        if contrasts[j] * sign > 0.0 {
+            (points[agreeing], contrasts[agreeing]) = (points[j], contrasts[j]);
+            agreeing += 1;
+        }
+    }
+    points.truncate(agreeing);
+    contrasts.truncate(agreeing);
     if points.len() < params.min_profiles.max(3) || 2 * points.len() < count {
         return None;
     }
@@ -159,15 +158,18 @@ fn measure_with(
         return None;
     }
     let line = fit.line;
-    let kept: Vec<(f64, f64)> = points
+    let near = |p: &&(f64, f64)| line.distance(**p).abs() <= (3.0 * fit.rms).max(0.1) + 1e-12;
+    let k = points.iter().filter(near).count().max(1) as f64;
+    let (cx, cy) = points
         .iter()
-        .copied()
-        .filter(|p| line.distance(*p).abs() <= (3.0 * fit.rms).max(0.1) + 1e-12)
-        .collect();
-    let k = kept.len().max(1) as f64;
-    let (cx, cy) = kept.iter().fold((0.0, 0.0), |s, p| (s.0 + p.0 / k, s.1 + p.1 / k));
+        .filter(near)
+        .fold((0.0, 0.0), |s, p| (s.0 + p.0 / k, s.1 + p.1 / k));
     let (lu, lv) = line.direction();
-    let s_tt: f64 = kept.iter().map(|p| ((p.0 - cx) * lu + (p.1 - cy) * lv).powi(2)).sum();
+    let s_tt: f64 = points
+        .iter()
+        .filter(near)
+        .map(|p| ((p.0 - cx) * lu + (p.1 - cy) * lv).powi(2))
+        .sum();
     // A floor on sigma: 8-bit quantization alone leaves about 0.01 px.
     let sigma2 = fit.rms.max(0.01).powi(2);
     // On the line (the kept set here and the fit's may differ by a point or two).
