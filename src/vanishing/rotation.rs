@@ -378,7 +378,13 @@ impl RotationSurrogate {
             return Err(RotationError::NotARotation(defect));
         }
         let to_pixels = |m: &Mat3| conditioning.inverse_matrix() * m * conditioning.matrix();
-        let exact = nearest_conjugate_rotation(&r_c).unwrap_or(r_c);
+        // Near theta = 0 noise turns the complex pair real (no rotation plane to keep): the
+        // nearest conjugate rotation is then the identity itself. Keeping the raw estimate
+        // there instead biased g33, and so alpha_i, by about 7e-4 near the goal, in the
+        // frames where it happened (`rot90-z` on pixels). Near 180 degrees (trace about
+        // -1) the raw estimate is kept.
+        let exact =
+            nearest_conjugate_rotation(&r_c).unwrap_or_else(|| if r_c.trace() > 1.0 { Mat3::identity() } else { r_c });
         let mut out = Self::from_r_bar(to_pixels(&exact), defect);
         out.measured = to_pixels(&r_c);
         Ok(out)
@@ -410,7 +416,8 @@ impl RotationSurrogate {
 /// the plane and the angle. Measurement noise leaves `|lambda| != 1`, and then (21) on the
 /// trace mixes the modulus error into `theta_bar`; after this, (21) returns `arg lambda`.
 /// Similarity-covariant, so it commutes with the pixel conditioning. `None` if `r` has no
-/// complex pair (a rotation by about 0 or 180 degrees).
+/// complex pair (a rotation by about 0 or 180 degrees; [`RotationSurrogate::from_conditioned`]
+/// takes the identity for the first).
 pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
     let lambda = crate::geometry::eigenvalues3(r)?;
     let k = (0..3).min_by(|&a, &b| lambda[a].im.abs().total_cmp(&lambda[b].im.abs()))?;
