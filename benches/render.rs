@@ -1,8 +1,10 @@
 //! Renderer speed: frames per second with anti-aliasing at 640x480 and 1280x720.
 //! `cargo bench --bench render`
 
+mod common;
+
 use avs::scenario::Scenario;
-use avs::sim::{render, TrueCamera, Truth};
+use avs::sim::render;
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn bench_render(c: &mut Criterion) {
@@ -11,10 +13,8 @@ fn bench_render(c: &mut Criterion) {
     let params = scenario.render_params();
     let start = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
     let mut group = c.benchmark_group("render");
-    for (w, h, f) in [(640u32, 480u32, 1.0), (1280, 720, 2.0)] {
-        let a = scenario.camera.a;
-        let camera = TrueCamera::new(w, h, [a[0] * f, a[1] * f, a[2] * f, a[3] * f, a[4] * f]);
-        let _ = Truth::new(&camera, &world, &start);
+    for (w, h) in common::SIZES {
+        let camera = common::scaled_camera(&scenario, (w, h));
         for (name, pose) in [("desired", world.desired_from_world), ("initial", start)] {
             group.bench_function(format!("{w}x{h}/{name}/spp{}", params.samples_per_pixel), |b| {
                 b.iter(|| render(&world, &camera, &pose, &params, 0))
