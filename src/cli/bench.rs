@@ -114,7 +114,19 @@ fn run_study(args: &RunArgs) -> anyhow::Result<()> {
         runs,
         rayon::current_num_threads()
     );
-    let results = study::run(&params, shard, &|| bar.inc(1)).map_err(anyhow::Error::msg)?;
+    // Without a terminal (a batch job's log) the bar is not drawn: a line per tenth instead.
+    use std::io::IsTerminal;
+    let log_lines = !args.quiet && !std::io::stderr().is_terminal();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let started = std::time::Instant::now();
+    let progress = || {
+        bar.inc(1);
+        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if log_lines && (k * 10 / runs.max(1) != (k - 1) * 10 / runs.max(1) || k == runs) {
+            eprintln!("{k}/{runs} runs, {:.0} s", started.elapsed().as_secs_f64());
+        }
+    };
+    let results = study::run(&params, shard, &progress).map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     write_results(&args.out, &results)?;
     if shard == Shard::WHOLE {
