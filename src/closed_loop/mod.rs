@@ -12,7 +12,7 @@
 
 pub mod plots;
 mod record;
-mod summary;
+pub(crate) mod summary;
 
 pub use record::{FrameRecord, LOG_HEADER};
 pub use summary::{Criteria, Summary};

@@ -15,6 +15,7 @@
 //! | `still-moving` | none of the above: the run ended on its way (or still creeping in) before it converged |
 //! | `not-started` | the desired view could not be taught (pixels) or the world not built |
 
+use crate::closed_loop::summary::median;
 use crate::closed_loop::{FrameRecord, Summary};
 use crate::control::ControllerKind;
 
@@ -102,19 +103,6 @@ pub struct Outcome {
 
 fn finite(x: f64) -> Option<f64> {
     x.is_finite().then_some(x)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 impl Outcome {

@@ -97,17 +97,7 @@ fn percentile(values: &[f64], p: f64) -> Option<f64> {
 }
 
 fn median(values: &[f64]) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
+    (!values.is_empty()).then(|| crate::closed_loop::summary::median(values.to_vec()))
 }
 
 fn worst(values: &[f64]) -> Option<f64> {
