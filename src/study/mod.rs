@@ -205,6 +205,22 @@ pub fn merge(parts: Vec<ShardResults>) -> Result<ShardResults, String> {
         }
     }
     let mut trials: Vec<TrialResult> = parts.into_iter().flat_map(|p| p.trials).collect();
+    // One outcome per controller, in the study's order (a hand-edited file may differ).
+    for t in &trials {
+        let order: Vec<ControllerKind> = t.outcomes.iter().map(|o| o.controller).collect();
+        if order != study.controllers {
+            return Err(format!(
+                "trial {}: outcomes of {:?}, the study runs {:?}",
+                t.trial.index, order, study.controllers
+            ));
+        }
+        if t.trial.index >= study.trials {
+            return Err(format!(
+                "trial {} is beyond the study's {} trials",
+                t.trial.index, study.trials
+            ));
+        }
+    }
     trials.sort_by_key(|t| t.trial.index);
     let mut missing = Vec::new();
     let mut next = 0;
@@ -248,6 +264,22 @@ mod tests {
                 assert_eq!(all, (0..trials).collect::<Vec<_>>(), "{trials} trials in {count}");
             }
         }
+    }
+
+    #[test]
+    fn merge_refuses_outcomes_that_do_not_match_the_study() {
+        let params = StudyParams {
+            trials: 1,
+            controllers: vec![ControllerKind::Adaptive],
+            duration_s: 1.0,
+            ..StudyParams::default()
+        };
+        let mut part = run(&params, Shard::WHOLE, &|| {}).unwrap();
+        assert!(merge(vec![part.clone()]).is_ok());
+        part.trials[0].outcomes.clear();
+        assert!(merge(vec![part.clone()]).unwrap_err().contains("outcomes of []"));
+        part.trials.clear();
+        assert!(merge(vec![part]).unwrap_err().contains("1 of 1 trials missing"));
     }
 
     #[test]
