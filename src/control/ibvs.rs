@@ -97,7 +97,15 @@ impl Controller for Ibvs {
             }
         }
         let l = DMatrix::from_fn(rows.len(), 6, |r, c| rows[r][c]);
-        let Ok(l_pinv) = l.pseudo_inverse(1e-12) else {
+        if !(l.iter().all(|x| x.is_finite()) && e.iter().all(|x| x.is_finite())) {
+            return Command::hold("the interaction matrix or the feature error is not finite");
+        }
+        // An iteration-capped SVD: nalgebra's plain `pseudo_inverse` loops forever on
+        // extreme entries (found by tests/control_props.rs).
+        let Some(l_pinv) = l
+            .try_svd(true, true, f64::EPSILON, 500)
+            .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+        else {
             return Command::hold("the interaction matrix has no pseudo-inverse");
         };
         let twist = -(l_pinv * DVector::from_vec(e)) * gain;
