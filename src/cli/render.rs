@@ -3,6 +3,7 @@
 use anyhow::Context;
 use avs::geometry::{so3, Pose};
 use avs::scenario::Scenario;
+use avs::sim::faults::{Delivery, FaultPlan};
 use avs::sim::trajectory::{self, TimedPose};
 use avs::sim::{render, Truth};
 use std::io::Write;
@@ -106,12 +107,28 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         std::fs::File::create(&truth_path).with_context(|| format!("cannot write {}", truth_path.display()))?,
     );
     writeln!(truth_csv, "{}", truth_header())?;
+    let faults = FaultPlan::new(&scenario.faults, scenario.fps, &world)
+        .map_err(|e| anyhow::anyhow!("scenario '{}': {e}", scenario.name))?;
+    let mut last: Option<image::GrayImage> = None;
     let started = std::time::Instant::now();
     for (k, pose) in poses.iter().enumerate() {
         let camera_from_desired: Pose = pose.desired_from_camera.inverse();
         let camera_from_world = camera_from_desired * world.desired_from_world;
-        let img = render(&world, &camera, &camera_from_world, &params, k as u64);
-        save_png(&img, &args.out.join(format!("frame_{k:05}.png")))?;
+        // Injected faults: a dropped frame leaves a gap in the numbering, a repeated one
+        // is the previous image again; truth.csv keeps a row for every pose.
+        let path = args.out.join(format!("frame_{k:05}.png"));
+        match faults.deliver(k, &world, &camera, &camera_from_world, &params, k as u64) {
+            Delivery::Frame(img) => {
+                save_png(&img, &path)?;
+                last = Some(img);
+            }
+            Delivery::Repeat => {
+                if let Some(img) = &last {
+                    save_png(img, &path)?;
+                }
+            }
+            Delivery::Dropped => {}
+        }
         let truth = Truth::new(&camera, &world, &camera_from_desired);
         writeln!(truth_csv, "{}", truth_row(k, pose.t, &truth))?;
         truth_csv.flush()?;

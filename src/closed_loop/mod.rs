@@ -24,6 +24,7 @@ pub use crate::pipeline::StageTimes;
 use crate::pipeline::{self, FrameOutput, Pipeline};
 use crate::scenario::Scenario;
 use crate::signals::Signals;
+use crate::sim::faults::{Delivery, FaultPlan};
 use crate::sim::{ideal, lyapunov, TrueCamera, Truth, World};
 use std::time::Instant;
 
@@ -56,6 +57,9 @@ pub enum RunError {
     /// The desired view could not be taught from its rendered image.
     #[error("scenario '{0}': {1}")]
     Teach(String, String),
+    /// The scenario's `[[faults]]` cannot be injected.
+    #[error("scenario '{0}': {1}")]
+    Faults(String, String),
     /// The observer failed (e.g. the log could not be written).
     #[error("{0}")]
     Observer(String),
@@ -100,6 +104,9 @@ enum Measurement {
     Pixels {
         pipeline: Box<Pipeline>,
         params: crate::sim::RenderParams,
+        faults: FaultPlan,
+        /// The last image the camera delivered (what a repeated frame repeats).
+        last: Option<image::GrayImage>,
     },
 }
 
@@ -131,7 +138,15 @@ pub fn run(spec: &RunSpec, observer: &mut dyn Observer) -> Result<Summary, RunEr
         .world()
         .map_err(|e| RunError::World(scenario.name.clone(), e.to_string()))?;
     let camera = scenario.true_camera();
+    let faults = FaultPlan::new(&scenario.faults, scenario.fps, &world)
+        .map_err(|e| RunError::Faults(scenario.name.clone(), e))?;
     let mut measurement = match spec.measure {
+        Measure::Ideal if !faults.is_empty() => {
+            return Err(RunError::Faults(
+                scenario.name.clone(),
+                "[[faults]] are injected in rendered frames: use --measure pixels".into(),
+            ))
+        }
         Measure::Ideal => Measurement::Ideal,
         Measure::Pixels => {
             // Teach the desired view from its own rendered image (frame index 0 of the noise).
@@ -144,6 +159,8 @@ pub fn run(spec: &RunSpec, observer: &mut dyn Observer) -> Result<Summary, RunEr
             Measurement::Pixels {
                 pipeline: Box::new(pipeline),
                 params,
+                faults,
+                last: None,
             }
         }
     };
@@ -183,27 +200,57 @@ fn step(
 ) -> Result<FrameRecord, RunError> {
     let truth = Truth::new(camera, world, camera_from_desired);
     let mut vanishing = None;
+    let mut fault = String::new();
     let mut shown: Option<(image::GrayImage, FrameOutput)> = None;
     let (signals, mut times): (Signals, StageTimes) = match measurement {
         Measurement::Ideal => (ideal::signals(&truth, spec.servo_point), StageTimes::default()),
-        Measurement::Pixels { pipeline, params } => {
+        Measurement::Pixels {
+            pipeline,
+            params,
+            faults,
+            last,
+        } => {
             let t0 = Instant::now();
             let camera_from_world = *camera_from_desired * world.desired_from_world;
-            let image = crate::sim::render(world, camera, &camera_from_world, params, frame as u64 + 1);
+            fault = faults.label(frame);
+            let delivered = match faults.deliver(frame, world, camera, &camera_from_world, params, frame as u64 + 1) {
+                Delivery::Frame(image) => Some(image),
+                Delivery::Repeat => last.clone(),
+                Delivery::Dropped => None,
+            };
             let render_ms = t0.elapsed().as_secs_f64() * 1e3;
-            let out = pipeline.process(&image);
-            vanishing = out.vanishing.as_ref().map(vanishing_summary);
-            let result = (
-                out.signals.clone(),
-                StageTimes {
-                    render: Some(render_ms),
-                    ..out.times
-                },
-            );
-            if observer.wants_frames() {
-                shown = Some((image, out));
+            match delivered {
+                Some(image) => {
+                    let out = pipeline.process(&image);
+                    vanishing = out.vanishing.as_ref().map(vanishing_summary);
+                    let result = (
+                        out.signals.clone(),
+                        StageTimes {
+                            render: Some(render_ms),
+                            ..out.times
+                        },
+                    );
+                    if observer.wants_frames() {
+                        shown = Some((image.clone(), out));
+                    }
+                    *last = Some(image);
+                    result
+                }
+                None => {
+                    let params = crate::signals::Params {
+                        servo_point: spec.servo_point,
+                        ..Default::default()
+                    };
+                    let status = crate::signals::Status::NoFrame("the camera delivered no frame".into());
+                    (
+                        Signals::unavailable(pipeline.desired_points(), status, &params),
+                        StageTimes {
+                            render: Some(render_ms),
+                            ..StageTimes::default()
+                        },
+                    )
+                }
             }
-            result
         }
     };
     // The Lyapunov values of this frame, with the estimates the command is computed from.
@@ -236,6 +283,7 @@ fn step(
         spec.servo_point,
     );
     record.vanishing = vanishing;
+    record.fault = fault;
     *camera_from_desired = se3::integrate_twist(camera_from_desired, &command.twist, dt);
     Ok(record)
 }

@@ -10,7 +10,7 @@ use crate::sim::{TrueCamera, Truth};
 pub const LOG_HEADER: &str = "frame,t,status,trans_err_m,rot_err_deg,theta_meas_deg,theta_true_deg,\
 alpha1_meas,alpha1_true,ev1,ev2,ev3,vx,vy,vz,wx,wy,wz,eta_hat_norm,phi_hat_norm,V_w,V_v,\
 u1,v1,u2,v2,u3,v3,u4,v4,ms_detect,ms_vp,ms_signals,ms_control,ms_render,\
-command,reason,ev1_true,ev2_true,ev3_true,point_err_px,outside_px,cam_x,cam_y,cam_z,cam_rx,cam_ry,cam_rz,vp_mode,vp_matched,vp_tracked";
+command,reason,ev1_true,ev2_true,ev3_true,point_err_px,outside_px,cam_x,cam_y,cam_z,cam_rx,cam_ry,cam_rz,vp_mode,vp_matched,vp_tracked,fault";
 
 /// One frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,6 +66,8 @@ pub struct FrameRecord {
     /// The vanishing stage: the mode of `R_bar` (`a`, `b`, `c`; empty without one), the
     /// number of matched families and whether they were tracked (pixel measurement only).
     pub vanishing: Option<(&'static str, usize, bool)>,
+    /// The injected faults active in this frame, `+`-joined (`[[faults]]`; empty if none).
+    pub fault: String,
 }
 
 impl FrameRecord {
@@ -139,6 +141,7 @@ impl FrameRecord {
             camera_from_desired: truth.camera_from_desired,
             true_points: truth.points,
             vanishing: None,
+            fault: String::new(),
         }
     }
 
@@ -191,6 +194,7 @@ impl FrameRecord {
             }
             None => f.extend([String::new(), String::new(), String::new()]),
         }
+        f.push(self.fault.clone());
         f.join(",")
     }
 }

@@ -32,6 +32,9 @@ pub struct Params {
     pub vanishing: vanishing::Params,
     /// Stage 3.
     pub signals: signals::Params,
+    /// Process a frame identical to the previous one like any other (by default it is
+    /// `duplicate-frame`: a camera that repeats a buffer has measured nothing new).
+    pub accept_duplicates: bool,
 }
 
 /// Milliseconds spent per stage in a frame (`None`: the stage did not run).
@@ -92,6 +95,9 @@ pub struct Pipeline {
     tracker: Tracker,
     estimator: Option<Estimator>,
     vanishing_error: Option<String>,
+    /// The last frame's pixels and signals (duplicate detection).
+    last_frame: Vec<u8>,
+    last_signals: Option<Signals>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -129,6 +135,8 @@ impl Pipeline {
             desired: points,
             estimator,
             vanishing_error: vanishing_error.clone(),
+            last_frame: Vec::new(),
+            last_signals: None,
         };
         Ok((
             pipeline,
@@ -165,12 +173,42 @@ impl Pipeline {
         if let Some(e) = self.estimator.as_mut() {
             e.reset();
         }
+        self.last_frame.clear();
+        self.last_signals = None;
     }
 
-    /// One frame through the chain.
+    /// Whether `frame` repeats the last frame's pixels exactly (sensor noise makes two
+    /// real exposures differ); remembers `frame` otherwise. A memcmp and a copy: about
+    /// 50 us at 640x480.
+    fn repeats_last(&mut self, frame: &GrayImage) -> bool {
+        let raw = frame.as_raw();
+        if !self.params.accept_duplicates && !self.last_frame.is_empty() && self.last_frame == *raw {
+            return true;
+        }
+        self.last_frame.clear();
+        self.last_frame.extend_from_slice(raw);
+        false
+    }
+
+    /// One frame through the chain. A frame identical to the previous one is
+    /// `duplicate-frame` (or repeats the previous frame's status if that was not valid:
+    /// nothing new, so the same reason holds); no stage runs on it.
     pub fn process(&mut self, frame: &GrayImage) -> FrameOutput {
         let mut times = StageTimes::default();
         let t = Instant::now();
+        if self.repeats_last(frame) {
+            let signals = match &self.last_signals {
+                Some(last) if last.status != signals::Status::Valid => last.clone(),
+                _ => Signals::unavailable(&self.desired, signals::Status::Duplicate, &self.params.signals),
+            };
+            times.detect = Some(ms(t));
+            return FrameOutput {
+                observation: Err(TargetError::Duplicate),
+                vanishing: None,
+                signals,
+                times,
+            };
+        }
         let observation = if (frame.width(), frame.height()) == self.size {
             self.tracker.process(frame)
         } else {
@@ -211,6 +249,7 @@ impl Pipeline {
         );
         signals_ms += ms(t);
         times.signals = Some(signals_ms);
+        self.last_signals = Some(signals.clone());
         FrameOutput {
             observation,
             vanishing,

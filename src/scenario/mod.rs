@@ -3,6 +3,7 @@
 
 use crate::bridge::aruco::MarkerError;
 use crate::geometry::{Pose, Vec3};
+use crate::sim::faults::Fault;
 use crate::sim::render::RenderParams;
 use crate::sim::trajectory;
 use crate::sim::world::{Layout, Polarity, TargetKind, TargetSpec, World, WorldSpec};
@@ -20,6 +21,8 @@ pub const BUILTIN: &[(&str, &str)] = &[
     ("zoom", include_str!("../../assets/scenarios/zoom.toml")),
     ("visp-2.5d", include_str!("../../assets/scenarios/visp-2.5d.toml")),
     ("calib-50", include_str!("../../assets/scenarios/calib-50.toml")),
+    ("faults-track", include_str!("../../assets/scenarios/faults-track.toml")),
+    ("faults-image", include_str!("../../assets/scenarios/faults-image.toml")),
 ];
 
 /// What can go wrong with a scenario.
@@ -97,6 +100,9 @@ pub struct Scenario {
     /// What the baselines are told: a nominal calibration and desired depth.
     #[serde(default)]
     pub baseline: BaselineSection,
+    /// Faults injected in the rendered frames (`[[faults]]`, pixel measurement only).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
 }
 
 /// A diagonal gain matrix: one number for every entry, or one number per entry.
@@ -684,6 +690,14 @@ impl Scenario {
             b.gain > 0.0 && b.gain <= 1e3,
             "must be in (0, 1e3]",
         )?;
+        for (i, f) in self.faults.iter().enumerate() {
+            f.check(i).map_err(|(key, value, expected)| ScenarioError::Range {
+                origin: origin.to_string(),
+                key,
+                value,
+                expected,
+            })?;
+        }
         // The target must be in front of the camera at the start.
         let camera_from_desired = self.initial_desired_from_camera().inverse();
         let world_from_desired = Pose::from_rotation_vector(

@@ -98,11 +98,16 @@ pub enum Status {
     NotRankOne(f64),
     /// A depth ratio is not positive (a wrong `g33` sign or a bad measurement).
     DepthNotPositive,
+    /// No image arrived (a dropped or unreadable frame); the reason says which.
+    NoFrame(String),
+    /// The image is the previous one again (the camera repeated a frame): nothing new was
+    /// measured, and acting on it twice would double the last step.
+    Duplicate,
 }
 
 impl Status {
     /// A short label for logs: `valid`, `no-target`, `degenerate-target`, `no-rotation`,
-    /// `not-rank-one`, `depth-not-positive`.
+    /// `not-rank-one`, `depth-not-positive`, `no-frame`, `duplicate-frame`.
     pub fn label(&self) -> &'static str {
         match self {
             Status::Valid => "valid",
@@ -111,6 +116,8 @@ impl Status {
             Status::NoRotation(_) => "no-rotation",
             Status::NotRankOne(_) => "not-rank-one",
             Status::DepthNotPositive => "depth-not-positive",
+            Status::NoFrame(_) => "no-frame",
+            Status::Duplicate => "duplicate-frame",
         }
     }
 }
@@ -159,6 +166,29 @@ pub struct Signals {
     pub e_v: Option<Vec3>,
     /// Quality figures.
     pub quality: Quality,
+}
+
+impl Signals {
+    /// A frame that gave nothing: every value missing, `status` says why.
+    pub fn unavailable(desired: &[PixelPoint], status: Status, params: &Params) -> Signals {
+        Signals {
+            status,
+            points: None,
+            desired_points: desired.to_vec(),
+            g_n: None,
+            r_bar: None,
+            theta_bar: None,
+            u_bar: None,
+            theta_u: None,
+            g33: None,
+            alpha: None,
+            servo_point: None,
+            desired_servo_point: params.servo_point.locate(desired),
+            servo_alpha: None,
+            e_v: None,
+            quality: Quality::default(),
+        }
+    }
 }
 
 /// The closest rank-one fit: `g` minimizing `f(g) = sigma_2^2 + sigma_3^2` of
@@ -237,23 +267,7 @@ pub fn compute_with_homography(
     rotation: Result<&RotationSurrogate, String>,
     params: &Params,
 ) -> Signals {
-    let mut out = Signals {
-        status: Status::Valid,
-        points: None,
-        desired_points: desired.to_vec(),
-        g_n: None,
-        r_bar: None,
-        theta_bar: None,
-        u_bar: None,
-        theta_u: None,
-        g33: None,
-        alpha: None,
-        servo_point: None,
-        desired_servo_point: params.servo_point.locate(desired),
-        servo_alpha: None,
-        e_v: None,
-        quality: Quality::default(),
-    };
+    let mut out = Signals::unavailable(desired, Status::Valid, params);
     if let Ok(r) = &rotation {
         let finite =
             r.r_bar.iter().all(|x| x.is_finite()) && r.theta_bar.is_finite() && r.u_bar.iter().all(|x| x.is_finite());

@@ -3,6 +3,7 @@
 //! per-frame pipeline (`target`, `vanishing`, `signals`, `control`) never imports it.
 
 pub mod camera;
+pub mod faults;
 pub mod ideal;
 pub mod lyapunov;
 pub mod oracle;

@@ -725,6 +725,36 @@ impl World {
         self.surfaces.retain(|s| s.name != "occluder");
     }
 
+    /// Paint over every texture whose edges run along the family `name` (a stripe pattern
+    /// along it, or a checkerboard one of whose axes is along it) with the texture's mean
+    /// gray: the family's lines vanish but for surface borders (fault injection). Returns the
+    /// number of surfaces changed; `None` if the world has no such family.
+    pub fn hide_family(&mut self, name: &str) -> Option<usize> {
+        let direction = self.families.iter().find(|f| f.name == name)?.direction_in_world;
+        let along = |d: Vec3| d.normalize().dot(&direction).abs() > 0.999;
+        let mut changed = 0;
+        for s in &mut self.surfaces {
+            let flat = match &s.pattern {
+                Pattern::Stripes { edge_normal, a, b, .. } => {
+                    let edge = s.axes[0] * edge_normal[1] - s.axes[1] * edge_normal[0];
+                    along(edge).then_some(0.5 * (a + b))
+                }
+                Pattern::Checker { a, b, .. } => (along(s.axes[0]) || along(s.axes[1])).then_some(0.5 * (a + b)),
+                _ => None,
+            };
+            if let Some(gray) = flat {
+                s.pattern = Pattern::Uniform(gray);
+                changed += 1;
+            }
+        }
+        Some(changed)
+    }
+
+    /// The names of the line families.
+    pub fn family_names(&self) -> Vec<&str> {
+        self.families.iter().map(|f| f.name.as_str()).collect()
+    }
+
     /// The target plane's unit normal `n*` and distance `d*` in the desired frame (3).
     pub fn target_plane_in_desired(&self) -> (Vec3, f64) {
         let n = self.desired_from_world.transform_direction(&Vec3::z());

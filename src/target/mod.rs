@@ -186,6 +186,9 @@ pub enum TargetError {
         /// Points still measured.
         measured: usize,
     },
+    /// The frame repeats the previous one (not measured again).
+    #[error("the frame repeats the previous one")]
+    Duplicate,
     /// OpenCV failed.
     #[error(transparent)]
     Cv(#[from] CvError),
