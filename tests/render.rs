@@ -429,3 +429,32 @@ fn an_occluder_hides_one_target_point() {
         "O_1 seen again"
     );
 }
+
+#[test]
+fn the_unoccluded_oracle_sees_what_hides_the_target() {
+    use avs::sim::oracle::target_unoccluded;
+    let scenario = avs::scenario::Scenario::load("default").unwrap();
+    let mut world = scenario.world().unwrap();
+    let camera = scenario.true_camera();
+    let desired = world.desired_from_world;
+    assert!(target_unoccluded(&world, &camera, &desired), "the desired view");
+    // Seen steeply from below and aside, the alcove's front wall hides part of the plate
+    // although its projection stays in the image.
+    let steep = viewing_pose(0.8, 55f64.to_radians(), 0.0, 0.0, (0.0, 0.0));
+    for o in &world.target_points_in_world {
+        let p = camera.project(&steep.transform_point(o)).unwrap();
+        assert!(
+            p.u > 0.0 && p.v > 0.0 && p.u < 639.0 && p.v < 479.0,
+            "{p:?} in the image"
+        );
+    }
+    assert!(!target_unoccluded(&world, &camera, &steep), "hidden by the alcove");
+    let mild = viewing_pose(0.8, 15f64.to_radians(), 0.0, 0.0, (0.0, 0.0));
+    assert!(target_unoccluded(&world, &camera, &mild), "a mild tilt sees it all");
+    // An occluder over one disk.
+    let o = world.target_points_in_world[2];
+    world.add_occluder(o[0], o[1], 0.03, 0.01, 0.5);
+    assert!(!target_unoccluded(&world, &camera, &desired), "occluded disk");
+    world.clear_occluders();
+    assert!(target_unoccluded(&world, &camera, &desired));
+}

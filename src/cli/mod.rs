@@ -5,6 +5,7 @@ pub mod live;
 pub mod process;
 pub mod render;
 pub mod simulate;
+pub mod soak;
 pub mod target;
 
 use clap::{Parser, Subcommand};
@@ -36,6 +37,8 @@ pub enum Command {
     /// A seeded Monte-Carlo study of every controller over random cameras and starts
     /// (`avs bench merge DIR...` combines shards).
     Bench(bench::BenchArgs),
+    /// A long closed-loop run with the goal moved again and again (reliability).
+    Soak(soak::SoakArgs),
 }
 
 /// Run the command line.
@@ -59,5 +62,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Target(args) => target::run(&args),
         Command::Live(args) => live::run(&args),
         Command::Bench(args) => bench::run(&args),
+        Command::Soak(args) => soak::run(&args),
     }
 }

@@ -12,6 +12,7 @@
 
 pub mod plots;
 mod record;
+pub mod soak;
 pub(crate) mod summary;
 
 pub use record::{FrameRecord, LOG_HEADER};
@@ -133,57 +134,144 @@ impl<F: FnMut(&FrameRecord) -> Result<(), String>> Observer for F {
 
 /// Run the loop; `observer` receives every frame's record as soon as it is made.
 pub fn run(spec: &RunSpec, observer: &mut dyn Observer) -> Result<Summary, RunError> {
-    let scenario = &spec.scenario;
-    let world = scenario
-        .world()
-        .map_err(|e| RunError::World(scenario.name.clone(), e.to_string()))?;
-    let camera = scenario.true_camera();
-    let faults = FaultPlan::new(&scenario.faults, scenario.fps, &world)
-        .map_err(|e| RunError::Faults(scenario.name.clone(), e))?;
-    let mut measurement = match spec.measure {
-        Measure::Ideal if !faults.is_empty() => {
-            return Err(RunError::Faults(
-                scenario.name.clone(),
-                "[[faults]] are injected in rendered frames: use --measure pixels".into(),
-            ))
-        }
-        Measure::Ideal => Measurement::Ideal,
-        Measure::Pixels => {
-            // Teach the desired view from its own rendered image (frame index 0 of the noise).
-            let params = scenario.render_params();
-            let desired = crate::sim::render(&world, &camera, &world.desired_from_world, &params, 0);
-            let mut stages = pipeline::Params::default();
-            stages.signals.servo_point = spec.servo_point;
-            let (pipeline, _) = Pipeline::teach(&desired, scenario.target_model(), stages)
-                .map_err(|e| RunError::Teach(scenario.name.clone(), e.to_string()))?;
-            Measurement::Pixels {
-                pipeline: Box::new(pipeline),
-                params,
-                faults,
-                last: None,
-            }
-        }
-    };
-    let mut controller = control::build(spec.controller, &spec.params, camera.width, camera.height);
-    let dt = 1.0 / scenario.fps;
-    let mut camera_from_desired = scenario.initial_desired_from_camera().inverse();
-    let mut records = Vec::with_capacity(scenario.frames());
-    for frame in 0..scenario.frames() {
-        let record = step(
-            frame,
-            dt,
-            &camera,
-            &world,
-            &mut camera_from_desired,
-            &mut measurement,
-            controller.as_mut(),
-            spec,
-            observer,
-        )?;
+    let mut session = Session::new(spec)?;
+    let mut records = Vec::with_capacity(spec.scenario.frames());
+    for frame in 0..spec.scenario.frames() {
+        let record = session.step(frame, observer)?;
         observer.record(&record).map_err(RunError::Observer)?;
         records.push(record);
     }
-    Ok(Summary::from_records(spec, &camera, &world, &records))
+    Ok(Summary::from_records(spec, &session.camera, &session.world, &records))
+}
+
+/// A loop in progress: the world, the true camera and pose, the measurement and the
+/// controller. [`run`] steps it through a scenario; a long run can also move the goal
+/// ([`Session::set_desired`]).
+pub struct Session {
+    spec: RunSpec,
+    world: World,
+    camera: TrueCamera,
+    measurement: Measurement,
+    controller: Box<dyn Controller>,
+    dt: f64,
+    camera_from_desired: Pose,
+    /// How many times the goal was moved (selects the desired image's noise).
+    teachings: u64,
+}
+
+impl Session {
+    /// Build the world, teach the desired view (pixels) and start at the initial pose.
+    pub fn new(spec: &RunSpec) -> Result<Session, RunError> {
+        let scenario = &spec.scenario;
+        let world = scenario
+            .world()
+            .map_err(|e| RunError::World(scenario.name.clone(), e.to_string()))?;
+        let camera = scenario.true_camera();
+        let faults = FaultPlan::new(&scenario.faults, scenario.fps, &world)
+            .map_err(|e| RunError::Faults(scenario.name.clone(), e))?;
+        let measurement = match spec.measure {
+            Measure::Ideal if !faults.is_empty() => {
+                return Err(RunError::Faults(
+                    scenario.name.clone(),
+                    "[[faults]] are injected in rendered frames: use --measure pixels".into(),
+                ))
+            }
+            Measure::Ideal => Measurement::Ideal,
+            Measure::Pixels => {
+                let params = scenario.render_params();
+                Measurement::Pixels {
+                    pipeline: Box::new(teach(spec, &world, &camera, &params, 0)?),
+                    params,
+                    faults,
+                    last: None,
+                }
+            }
+        };
+        Ok(Session {
+            controller: control::build(spec.controller, &spec.params, camera.width, camera.height),
+            dt: 1.0 / scenario.fps,
+            camera_from_desired: scenario.initial_desired_from_camera().inverse(),
+            spec: spec.clone(),
+            world,
+            camera,
+            measurement,
+            teachings: 0,
+        })
+    }
+
+    /// One frame: measure, command, move. The record is not sent to `observer` (the
+    /// caller does, so it can add to it); rendered frames are.
+    pub fn step(&mut self, frame: usize, observer: &mut dyn Observer) -> Result<FrameRecord, RunError> {
+        step(
+            frame,
+            self.dt,
+            &self.camera,
+            &self.world,
+            &mut self.camera_from_desired,
+            &mut self.measurement,
+            self.controller.as_mut(),
+            &self.spec,
+            observer,
+        )
+    }
+
+    /// Move the goal to `desired_from_world` without moving the camera: on pixels the new
+    /// desired view is rendered and taught (a new reference for the pipeline); the
+    /// controller keeps its state (the adaptive estimates go on from where they are).
+    pub fn set_desired(&mut self, desired_from_world: Pose) -> Result<(), RunError> {
+        let camera_from_world = self.camera_from_desired * self.world.desired_from_world;
+        let mut world = self.world.clone();
+        world.desired_from_world = desired_from_world;
+        self.teachings += 1;
+        if let Measurement::Pixels {
+            pipeline, params, last, ..
+        } = &mut self.measurement
+        {
+            **pipeline = teach(&self.spec, &world, &self.camera, params, self.teachings)?;
+            *last = None;
+        }
+        self.world = world;
+        self.camera_from_desired = camera_from_world * desired_from_world.inverse();
+        Ok(())
+    }
+
+    /// The world (its `desired_from_world` is the current goal).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The true camera (simulator side).
+    pub fn camera(&self) -> &TrueCamera {
+        &self.camera
+    }
+
+    /// The true pose of the camera relative to the current goal.
+    pub fn camera_from_desired(&self) -> &Pose {
+        &self.camera_from_desired
+    }
+
+    /// The adaptive estimates, if the controller has them.
+    pub fn adaptive_state(&self) -> Option<&control::AdaptiveState> {
+        self.controller.adaptive_state()
+    }
+}
+
+/// Teach the pipeline the desired view of `world` from its own rendered image
+/// (`noise_index` selects the noise realization: 0 for a scenario's own goal).
+fn teach(
+    spec: &RunSpec,
+    world: &World,
+    camera: &TrueCamera,
+    params: &crate::sim::RenderParams,
+    noise_index: u64,
+) -> Result<Pipeline, RunError> {
+    let index = if noise_index == 0 { 0 } else { u64::MAX - noise_index };
+    let desired = crate::sim::render(world, camera, &world.desired_from_world, params, index);
+    let mut stages = pipeline::Params::default();
+    stages.signals.servo_point = spec.servo_point;
+    Pipeline::teach(&desired, spec.scenario.target_model(), stages)
+        .map(|(pipeline, _)| pipeline)
+        .map_err(|e| RunError::Teach(spec.scenario.name.clone(), e.to_string()))
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -162,6 +162,40 @@ impl Truth {
     }
 }
 
+/// Whether nothing hides the target plate: rays through its corners (2 % in) and through
+/// eight points on a circle of 1.3 radii around each disk centre (or marker corner) must
+/// first hit the plate itself, within 1 mm of its depth, inside the image. The projection
+/// of the plate can be in the image while a wall of the scene stands in front of it.
+pub fn target_unoccluded(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    let scene = super::render::raster::Scene::new(world, camera, camera_from_world);
+    let k = camera.true_intrinsics();
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let half = 0.98 * world.target.plate_half();
+    let ring = match &world.target.kind {
+        super::world::TargetKind::Disks { radius, .. } => 1.3 * radius,
+        super::world::TargetKind::Marker { .. } => 0.05 * world.target.side,
+    };
+    let mut probes: Vec<Vec3> = [(-half, -half), (half, -half), (half, half), (-half, half)]
+        .iter()
+        .map(|&(x, y)| Vec3::new(x, y, 0.0))
+        .collect();
+    for o in &world.target_points_in_world {
+        for j in 0..8 {
+            let a = j as f64 * std::f64::consts::FRAC_PI_4;
+            probes.push(o + Vec3::new(ring * a.cos(), ring * a.sin(), 0.0));
+        }
+    }
+    probes.iter().all(|x| {
+        let xc = camera_from_world.transform_point(x);
+        if !(xc[2] > 1e-3) {
+            return false;
+        }
+        let p = k.project(&xc);
+        let inside = p.u >= 0.0 && p.v >= 0.0 && p.u <= w - 1.0 && p.v <= h - 1.0;
+        inside && (scene.sample(p.u, p.v).depth - xc[2]).abs() < 1e-3
+    })
+}
+
 /// How much of each line family the camera sees: per family of `world.families`, the
 /// image length (px) of world edges along it that are inside the image (`margin` px from
 /// the border) and can be resolved: the albedos seen 1.5 px to either side of the edge

@@ -262,9 +262,11 @@ impl Trial {
     }
 }
 
-/// On pixels: the whole plate and every line family in view.
-fn in_view_on_pixels(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
-    plate_in_view(world, camera, camera_from_world) && families_in_view(world, camera, camera_from_world)
+/// On pixels: the whole plate in view and hidden by nothing, and every line family in view.
+pub(crate) fn in_view_on_pixels(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    plate_in_view(world, camera, camera_from_world)
+        && oracle::target_unoccluded(world, camera, camera_from_world)
+        && families_in_view(world, camera, camera_from_world)
 }
 
 /// The four target points in front of the camera and inside the image.
