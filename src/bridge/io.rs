@@ -14,6 +14,9 @@ pub enum ReadError {
     /// The file does not decode (missing, empty, truncated, not an image).
     #[error("{0}: cannot be read as an image")]
     Unreadable(String),
+    /// The file is missing, empty or does not decode, and why.
+    #[error("{0}: cannot be read as an image ({1})")]
+    Invalid(String, String),
     /// The video, URL or camera cannot be opened.
     #[error("{0}: cannot be opened")]
     NotOpened(String),
@@ -71,13 +74,70 @@ pub fn gray_from_mat(m: &Mat) -> Result<GrayImage, CvError> {
 
 /// An image file (PNG, JPEG, PGM/PPM, TIFF, BMP, ...; 8 or 16 bit; gray, RGB, RGBA or
 /// palette) as 8-bit gray.
+///
+/// A missing or empty file is refused before decoding, and PNG (by its signature) is
+/// decoded by the `image` crate: libpng under OpenCV prints its own errors on standard
+/// error, which would break the one-line message of a truncated file. Colour becomes gray
+/// with OpenCV's weights and 16 bits become 8 as [`gray_from_mat`] does, so a file gives
+/// the same gray image whichever decoder reads it.
 pub fn read_gray(path: &Path) -> Result<GrayImage, ReadError> {
     let name = path.to_string_lossy().into_owned();
+    let invalid = |why: String| ReadError::Invalid(name.clone(), why);
+    let meta = std::fs::metadata(path).map_err(|e| invalid(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(invalid("not a file".into()));
+    }
+    if meta.len() == 0 {
+        return Err(invalid("empty file, 0 bytes".into()));
+    }
+    let mut head = [0u8; 8];
+    let is_png = std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok()
+        && head == *b"\x89PNG\r\n\x1a\n";
+    if is_png {
+        return read_png_gray(path).map_err(invalid);
+    }
     let m = imgcodecs::imread(&name, imgcodecs::IMREAD_UNCHANGED).cv("read image")?;
     if m.empty() || m.cols() < 1 || m.rows() < 1 {
-        return Err(ReadError::Unreadable(name));
+        return Err(invalid("not a known image format, or corrupt".into()));
     }
     Ok(gray_from_mat(&m)?)
+}
+
+/// A PNG file (any bit depth and colour type, palette included) as 8-bit gray.
+fn read_png_gray(path: &Path) -> Result<GrayImage, String> {
+    use image::DynamicImage;
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let decoder = image::codecs::png::PngDecoder::new(std::io::BufReader::new(file)).map_err(|e| e.to_string())?;
+    let img = DynamicImage::from_decoder(decoder).map_err(|e| e.to_string())?;
+    // OpenCV's BGR2GRAY, fixed point: (4899 R + 9617 G + 1868 B + 2^13) >> 14.
+    let weigh = |r: f64, g: f64, b: f64| (4899.0 * r + 9617.0 * g + 1868.0 * b) / 16384.0;
+    let to8 = |v: f64| v.round().clamp(0.0, 255.0) as u8;
+    Ok(match img {
+        DynamicImage::ImageLuma8(g) => g,
+        DynamicImage::ImageLumaA8(_) | DynamicImage::ImageLuma16(_) | DynamicImage::ImageLumaA16(_) => {
+            let g = img.to_luma16();
+            GrayImage::from_fn(g.width(), g.height(), |x, y| {
+                image::Luma([to8(g.get_pixel(x, y)[0] as f64 / 257.0)])
+            })
+        }
+        DynamicImage::ImageRgb8(_) | DynamicImage::ImageRgba8(_) => {
+            let c = img.to_rgb8();
+            GrayImage::from_fn(c.width(), c.height(), |x, y| {
+                let p = c.get_pixel(x, y);
+                let v = (4899 * p[0] as u32 + 9617 * p[1] as u32 + 1868 * p[2] as u32 + 8192) >> 14;
+                image::Luma([v.min(255) as u8])
+            })
+        }
+        other => {
+            let c = other.to_rgb16();
+            GrayImage::from_fn(c.width(), c.height(), |x, y| {
+                let p = c.get_pixel(x, y);
+                image::Luma([to8(weigh(p[0] as f64, p[1] as f64, p[2] as f64) / 257.0)])
+            })
+        }
+    })
 }
 
 /// Frames from a video file, a URL or a camera.
