@@ -38,8 +38,41 @@ pub enum Command {
     Bench(bench::BenchArgs),
 }
 
-/// Run the command line.
+/// Run the command line. An error comes back as one line: its causes joined with `: `
+/// (a cause already in the message is not repeated) and any line break flattened.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    // OpenCV's warnings (a camera index that does not open, a GStreamer pipeline) would
+    // add lines to the one-line error; `OPENCV_LOG_LEVEL` still chooses when it is set.
+    if std::env::var_os("OPENCV_LOG_LEVEL").is_none() {
+        let _ = opencv::core::set_log_level(opencv::core::LogLevel::LOG_LEVEL_ERROR);
+    }
+    dispatch(cli).map_err(|e| anyhow::anyhow!(one_line(&e)))
+}
+
+/// The message of `e` and its causes on one line, without repeating a cause whose text is
+/// already there (a wrapped error often prints its source too).
+pub fn one_line(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        let text = text.trim();
+        if text.is_empty() || message.contains(text) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(text);
+    }
+    message
+        .lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" | ")
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Scenarios => {
             use std::io::Write;
