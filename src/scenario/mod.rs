@@ -385,6 +385,67 @@ impl Default for RenderSection {
     }
 }
 
+/// A TOML error on one line: `line L, column C: <what>` and the dotted key it is about
+/// (`camera.width`), found from the error's position in `text` (the parser's own message
+/// quotes the source over several lines and does not name the key).
+fn toml_message(text: &str, e: &toml::de::Error) -> String {
+    let what = e.message().trim().replace('\n', "; ");
+    // `missing field `a`` and `unknown field `noise`, ...` name the field.
+    let field = ["missing field `", "unknown field `"]
+        .iter()
+        .find_map(|p| what.strip_prefix(p))
+        .and_then(|rest| rest.split('`').next())
+        .map(str::to_string);
+    let Some(span) = e.span() else {
+        return match field {
+            Some(f) => format!("key '{f}': {what}"),
+            None => what,
+        };
+    };
+    let start = span.start.min(text.len());
+    let line_no = text[..start].matches('\n').count();
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let column = text[line_start..start].chars().count() + 1;
+    let line = text[line_start..].lines().next().unwrap_or("").trim();
+    // The table in effect: the last `[table]` or `[[table]]` header at or above the line.
+    let table = text
+        .lines()
+        .take(line_no + 1)
+        .filter_map(|l| {
+            let l = l.split('#').next().unwrap_or("").trim();
+            let inner = l.strip_prefix('[')?.split(']').next()?;
+            Some(inner.trim_start_matches('[').trim().to_string())
+        })
+        .last();
+    let join = |a: Option<String>, b: Option<String>| match (a, b) {
+        (Some(a), Some(b)) => Some(format!("{a}.{b}")),
+        (a, b) => a.or(b),
+    };
+    let on_line = line
+        .split_once('=')
+        .map(|(k, _)| k.trim().trim_matches('"').to_string())
+        .filter(|k| !k.is_empty() && !line.starts_with('['));
+    let key = if what.starts_with("missing field") {
+        // About a table: its header, an inline table on the line, or the whole file.
+        let whole_file = span.start == 0 && span.end >= text.trim_end().len();
+        if whole_file {
+            field
+        } else if line.starts_with('[') {
+            join(table, field)
+        } else if line.contains('{') {
+            join(join(table, on_line), field)
+        } else {
+            field
+        }
+    } else {
+        join(table, on_line.or(field))
+    };
+    match key {
+        Some(k) => format!("line {}, column {column}: key '{k}': {what}", line_no + 1),
+        None => format!("line {}, column {column}: {what}", line_no + 1),
+    }
+}
+
 impl Scenario {
     /// A built-in name or a path to a TOML file.
     pub fn load(name_or_path: &str) -> Result<Scenario, ScenarioError> {
@@ -420,7 +481,7 @@ impl Scenario {
     fn parse_with_origin(text: &str, origin: &str) -> Result<Scenario, ScenarioError> {
         let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse {
             origin: origin.to_string(),
-            message: e.to_string().trim().replace('\n', " | "),
+            message: toml_message(text, &e),
         })?;
         s.validate(origin)?;
         Ok(s)
