@@ -127,9 +127,7 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
         }
         if let Some(dir) = &args.record {
             let path = dir.join(format!("frame_{frame_index:05}.png"));
-            frame
-                .save(&path)
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            super::render::save_png(&frame, &path)?;
         }
         // Headless without a desired image: teach from the first frame with the target.
         if taught.is_none() && args.headless {
@@ -211,7 +209,7 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
                 k if k == 's' as i32 => {
                     let dir = args.record.clone().unwrap_or_else(|| PathBuf::from("."));
                     let path = dir.join(format!("snapshot_{snapshots:03}.png"));
-                    avs::bridge::draw::write_image(&path, &annotated)?;
+                    super::process::write_image_atomic(&path, &annotated)?;
                     eprintln!("avs: snapshot {}", path.display());
                     snapshots += 1;
                 }

@@ -58,6 +58,19 @@ pub fn target_model(name: &str) -> anyhow::Result<TargetModel> {
     })
 }
 
+/// Write an OpenCV image atomically: to `<stem>.tmp.<ext>` (OpenCV picks the format by the
+/// extension), then renamed to `path`.
+pub fn write_image_atomic(path: &Path, img: &opencv::core::Mat) -> anyhow::Result<()> {
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("png");
+    let tmp = path.with_extension(format!("tmp.{ext}"));
+    avs::bridge::draw::write_image(&tmp, img).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .inspect_err(|_| {
+            let _ = std::fs::remove_file(&tmp);
+        })
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Where frames come from.
 enum Source {
     Files(std::vec::IntoIter<PathBuf>),
@@ -119,6 +132,10 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     if !(fps > 0.0 && fps.is_finite()) {
         bail!("--fps must be positive");
     }
+    // The output folder first: a folder that cannot be written is the one error message,
+    // before any warning about the desired image.
+    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out/process"));
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let (mut chain, taught) = Pipeline::teach(&desired, model, pipeline::Params::default())
         .map_err(|e| anyhow::anyhow!("{}: {e}", args.desired.display()))?;
     if let Some(why) = &taught.vanishing_error {
@@ -127,8 +144,6 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
             args.desired.display()
         );
     }
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out/process"));
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let overlay_dir = if args.overlay {
         let d = out.join("overlay");
         std::fs::create_dir_all(&d).with_context(|| format!("cannot create {}", d.display()))?;
@@ -170,7 +185,7 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
                     let overlay =
                         Overlay::from_frame(&frame_out, chain.desired_points(), conditioning.as_ref(), &command);
                     let annotated = avs::bridge::draw::annotate(&img, &overlay)?;
-                    avs::bridge::draw::write_image(&dir.join(format!("frame_{index:05}.png")), &annotated)?;
+                    write_image_atomic(&dir.join(format!("frame_{index:05}.png")), &annotated)?;
                 }
                 let s = &frame_out.signals;
                 (

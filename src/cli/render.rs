@@ -67,14 +67,20 @@ pub fn truth_row(frame: usize, t: f64, truth: &Truth) -> String {
     format!("{frame},{}", cells.join(","))
 }
 
-fn save_png(img: &image::GrayImage, path: &Path) -> anyhow::Result<()> {
+/// Write a gray PNG atomically: encoded into `<path>.tmp`, then renamed, so an interrupted
+/// run never leaves a half-written image under the final name.
+pub fn save_png(img: &image::GrayImage, path: &Path) -> anyhow::Result<()> {
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     let tmp = path.with_extension("png.tmp");
     let file = std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
     let encoder = PngEncoder::new_with_quality(std::io::BufWriter::new(file), CompressionType::Fast, FilterType::Sub);
     img.write_with_encoder(encoder)
         .with_context(|| format!("cannot encode {}", path.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))?;
+    std::fs::rename(&tmp, path)
+        .inspect_err(|_| {
+            let _ = std::fs::remove_file(&tmp);
+        })
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -95,11 +101,10 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         "a": camera.true_intrinsics().a,
         "note": "the TRUE camera, for evaluation only; the pipeline never reads it",
     });
-    std::fs::write(
-        args.out.join("camera.json"),
-        serde_json::to_string_pretty(&camera_json)?,
-    )
-    .with_context(|| format!("cannot write {}", args.out.join("camera.json").display()))?;
+    super::simulate::write_atomic(
+        &args.out.join("camera.json"),
+        &serde_json::to_string_pretty(&camera_json)?,
+    )?;
     let desired = render(&world, &camera, &world.desired_from_world, &params, u64::MAX);
     save_png(&desired, &args.out.join("desired.png"))?;
     let truth_path = args.out.join("truth.csv");

@@ -95,9 +95,7 @@ impl Observer for Outputs {
     fn frame(&mut self, index: usize, image: &image::GrayImage, overlay: &Overlay) -> Result<(), String> {
         if let Some(dir) = &self.frames_dir {
             let path = dir.join(format!("frame_{index:05}.png"));
-            image
-                .save(&path)
-                .map_err(|e| format!("cannot write {}: {e}", path.display()))?;
+            super::render::save_png(image, &path).map_err(|e| super::one_line(&e))?;
         }
         if let Some((path, sink)) = &mut self.video {
             let annotated = avs::bridge::draw::annotate(image, overlay).map_err(|e| e.to_string())?;
