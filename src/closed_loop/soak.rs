@@ -103,6 +103,10 @@ pub struct Segment {
     pub final_point_px: f64,
     /// Frames from its start until the errors stay within the reach bounds.
     pub frames_to_reach: Option<usize>,
+    /// Frames held (zero twist), and the status of the first one held.
+    pub held: usize,
+    /// The status of the first frame held, if any.
+    pub first_hold: Option<String>,
     /// Why the goal could not be taught (then the previous goal is kept).
     pub error: Option<String>,
 }
@@ -247,6 +251,8 @@ pub fn run(
                 final_rotation_deg: f64::NAN,
                 final_point_px: f64::NAN,
                 frames_to_reach: None,
+                held: 0,
+                first_hold: None,
                 error: None,
             };
             if frame > 0 {
@@ -287,6 +293,12 @@ pub fn run(
             _ => {}
         }
         segment.frames_to_reach = within_since;
+        if record.command == "hold" {
+            segment.held += 1;
+            if segment.first_hold.is_none() {
+                segment.first_hold = Some(format!("frame {}: {}: {}", frame, record.status, record.reason));
+            }
+        }
         segment.final_translation_m = record.trans_err_m;
         segment.final_rotation_deg = record.rot_err_deg;
         segment.final_point_px = record.point_err_px;
