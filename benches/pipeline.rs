@@ -50,6 +50,18 @@ fn bench_pipeline(c: &mut Criterion) {
                 BatchSize::SmallInput,
             )
         });
+        // A repeated frame: compared with the last one (equal), nothing else runs.
+        let mut repeated = tracking.clone();
+        repeated.process(&scene.frames[2]);
+        let check = repeated.clone().process(&scene.frames[2]);
+        assert_eq!(check.signals.status, avs::signals::Status::Duplicate);
+        group.bench_function(format!("{label}/duplicate"), |b| {
+            b.iter_batched(
+                || repeated.clone(),
+                |mut p| p.process(&scene.frames[2]),
+                BatchSize::SmallInput,
+            )
+        });
         let frame = &scene.frames[2];
         group.bench_function(format!("{label}/read-pixels-once"), |b| {
             b.iter(|| black_box(frame.as_raw()).iter().map(|&p| p as u32).sum::<u32>())

@@ -248,7 +248,7 @@ fn bad_inputs_give_clear_messages() {
     );
     let status: Vec<&str> = rows.iter().map(|r| r[col(&h, "status")].as_str()).collect();
     assert_eq!(status[4], "unreadable");
-    assert!(status[3] == "unreadable" || status[3] == "no-target", "{status:?}");
+    assert_eq!(status[3], "unreadable", "a truncated PNG does not decode");
     assert_eq!(status[5], "valid");
     for r in &rows {
         assert_eq!(r.len(), h.len());
