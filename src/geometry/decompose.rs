@@ -29,12 +29,13 @@ pub struct HomographySolution {
 }
 
 /// `H` scaled so that its middle singular value is one and `(H m_ref)_3 > 0`; `None` if
-/// `H` is not finite or singular.
+/// `H` is not finite or of rank one (to working precision: `s_2 <= 1e-8 s_1`; dividing by
+/// such an `s_2` would leave `s_1 / s_2` rounding errors in every solution).
 pub fn normalize_euclidean(h: &Mat3, m_ref: &Vec3) -> Option<Mat3> {
     let sv = super::singular_values3(h)?;
     let mut s = [sv[0], sv[1], sv[2]];
     s.sort_by(f64::total_cmp);
-    if !(s[1] > 0.0) {
+    if !(s[1] > 1e-8 * s[2]) {
         return None;
     }
     let mut hn = h / s[1];
@@ -46,7 +47,8 @@ pub fn normalize_euclidean(h: &Mat3, m_ref: &Vec3) -> Option<Mat3> {
 
 /// The physical solutions of a normalized `H` (see [`normalize_euclidean`]) given the
 /// reference points `m_i*` (normalized, third coordinate one). A pure rotation (`s1 = s3`)
-/// gives one solution with `t = 0` and an undefined normal (`e_z`).
+/// gives one solution with `t = 0` and an undefined normal (`e_z`). A candidate whose
+/// `R` is not orthonormal to `1e-6` (an ill-conditioned `H`, rounding) is dropped.
 pub fn decompose(h: &Mat3, reference: &[Vec3]) -> Vec<HomographySolution> {
     let hth = h.transpose() * h;
     let Some(eig) = nalgebra::linalg::SymmetricEigen::try_new(hth, 1e-15, 200) else {
@@ -65,11 +67,14 @@ pub fn decompose(h: &Mat3, reference: &[Vec3]) -> Vec<HomographySolution> {
         v = -v;
     }
     if !(s1 - s3 > 1e-12) {
-        return vec![HomographySolution {
-            rotation: super::so3::orthonormalize(h),
-            translation: Vec3::zeros(),
-            normal: Vec3::z(),
-        }];
+        return super::so3::orthonormalize(h)
+            .map(|rotation| HomographySolution {
+                rotation,
+                translation: Vec3::zeros(),
+                normal: Vec3::z(),
+            })
+            .into_iter()
+            .collect();
     }
     let (v1, v2, v3) = (
         v.column(0).into_owned(),
@@ -85,6 +90,12 @@ pub fn decompose(h: &Mat3, reference: &[Vec3]) -> Vec<HomographySolution> {
         let (hv2, hu) = (h * v2, h * u);
         let big_w = Mat3::from_columns(&[hv2, hu, hv2.cross(&hu)]);
         let rotation = big_w * big_u.transpose();
+        // `H v2` and `H u` are orthonormal in exact arithmetic; the eigenvectors of `H^T H`
+        // carry errors of about `eps s1^2 / gap`, so an ill-conditioned `H` (far from any
+        // `R + t n^T` a camera can see) gives no rotation at all: no solution then.
+        if !((rotation * rotation.transpose() - Mat3::identity()).norm() < 1e-6) {
+            continue;
+        }
         let normal = v2.cross(&u);
         let translation = (h - rotation) * normal;
         for sign in [1.0, -1.0] {

@@ -44,7 +44,12 @@ pub fn fit(plane: &[(f64, f64)], image: &[PixelPoint]) -> Option<Mat3> {
             a[(2 * i + 1, 6 + k)] = -v * p[k];
         }
     }
-    let svd = a.svd(false, true);
+    // A non-finite row (a point mapped to infinity) has no null vector, and the plain SVD
+    // would spin or panic on it ("Singular value was NaN"): check, and cap the iteration.
+    if !a.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let svd = a.try_svd(false, true, f64::EPSILON, super::MAX_ITERATIONS)?;
     let v_t = svd.v_t?;
     let (imin, smin) = svd
         .singular_values

@@ -91,15 +91,17 @@ pub fn log(r: &Mat3) -> Vec3 {
     angle_axis(r).rotation_vector()
 }
 
-/// Project a nearly orthogonal matrix onto SO(3) (closest rotation in Frobenius norm).
-pub fn orthonormalize(m: &Mat3) -> Mat3 {
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u.unwrap_or_default(), svd.v_t.unwrap_or_default());
+/// Project a nearly orthogonal matrix onto SO(3) (closest rotation in Frobenius norm):
+/// with `M = U S V^T`, `R = U diag(1, 1, det(U V^T)) V^T`. `None` if `M` is not finite or
+/// its SVD does not converge.
+pub fn orthonormalize(m: &Mat3) -> Option<Mat3> {
+    let svd = super::svd3(m, true, true, f64::EPSILON, super::MAX_ITERATIONS)?;
+    let (u, vt) = (svd.u?, svd.v_t?);
     let mut d = Mat3::identity();
     if (u * vt).determinant() < 0.0 {
         d[(2, 2)] = -1.0;
     }
-    u * d * vt
+    Some(u * d * vt)
 }
 
 #[cfg(test)]
@@ -203,7 +205,7 @@ mod tests {
     fn orthonormalize_recovers_rotation() {
         let r = exp(&Vec3::new(0.3, -1.0, 2.0));
         let noisy = r + Mat3::from_element(1e-6);
-        let r2 = orthonormalize(&noisy);
+        let r2 = orthonormalize(&noisy).unwrap();
         assert_relative_eq!(r2 * r2.transpose(), Mat3::identity(), epsilon = 1e-12);
         assert_relative_eq!(r2, r, epsilon = 1e-5);
     }

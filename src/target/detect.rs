@@ -97,7 +97,7 @@ fn candidate(o: &Outline, w: i32, h: i32, min_radius: f64) -> Option<Candidate> 
     }
     // A filled ellipse has exactly the area of the ellipse of its second moments.
     let fill = o.area / (4.0 * std::f64::consts::PI * det.sqrt());
-    let eig = o.covariance.symmetric_eigenvalues();
+    let eig = crate::geometry::symmetric_eigen(o.covariance)?.eigenvalues;
     let (minor, major) = (2.0 * eig.min().sqrt(), 2.0 * eig.max().sqrt());
     // The boundary polygon runs through pixel centres: about half a pixel inside.
     if !(0.82..=1.18).contains(&fill) || minor + 0.5 < min_radius * 0.5 || major > 4.5 * minor {

@@ -276,7 +276,7 @@ fn fit_once(
     // The regions are that ellipse with both semi-axes grown (or shrunk) by a fixed number
     // of pixels, so that the margins are pixels wide all round, also on a steep view.
     let boundary = 4.0 * covariance;
-    let eig = boundary.symmetric_eigen();
+    let eig = crate::geometry::symmetric_eigen(boundary).ok_or(FitError::Degenerate)?;
     let (l0, l1) = (eig.eigenvalues[0], eig.eigenvalues[1]);
     if !(l0.min(l1) > 0.25) || !c.u.is_finite() || !c.v.is_finite() {
         return Err(FitError::Degenerate);

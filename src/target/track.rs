@@ -198,7 +198,9 @@ impl Tracker {
                 fits[k] = Err(LossReason::OutOfImage);
                 continue;
             }
-            let eig = last[k].covariance.symmetric_eigenvalues();
+            // A covariance without eigenvalues (not finite) gives NaN axes and the fallback gate.
+            let eig = crate::geometry::symmetric_eigen(last[k].covariance)
+                .map_or(nalgebra::Vector2::repeat(f64::NAN), |e| e.eigenvalues);
             let (minor, major) = (2.0 * eig.min().max(0.0).sqrt(), 2.0 * eig.max().max(0.0).sqrt());
             let gate = (0.5 * minor).max(2.0);
             fits[k] = measure_at(image, p, &last[k].covariance, gate, polarity, &params);

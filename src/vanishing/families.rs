@@ -46,9 +46,11 @@ impl VanishingPoint {
         HomogeneousPixel::new(conditioning.unapply(&self.direction))
     }
 
-    /// Standard deviation of the direction along its worst axis, radians on the unit sphere.
+    /// Standard deviation of the direction along its worst axis, radians on the unit sphere:
+    /// the square root of the covariance's largest eigenvalue; infinite if the covariance is
+    /// not finite (or its eigenvalues do not converge), so that every `sigma <= limit` fails.
     pub fn sigma(&self) -> f64 {
-        self.covariance.symmetric_eigenvalues().max().max(0.0).sqrt()
+        crate::geometry::symmetric_eigen(self.covariance).map_or(f64::INFINITY, |e| e.eigenvalues.max().max(0.0).sqrt())
     }
 
     /// Sign-blind angle between two points on the sphere, radians.
@@ -156,9 +158,12 @@ impl Prepared {
 }
 
 /// Variance of a segment's residual angle caused by the vanishing point's own uncertainty
-/// (first order, by finite differences along the covariance's principal axes).
+/// (first order, by finite differences along the covariance's principal axes). NaN if the
+/// covariance has no eigen-decomposition: the segment's test `phi^2 / var <= chi2` fails.
 fn projected_variance(p: &Prepared, v: &Vec3, covariance: &Mat3, conditioning: &Conditioning) -> f64 {
-    let eig = covariance.symmetric_eigen();
+    let Some(eig) = crate::geometry::symmetric_eigen(*covariance) else {
+        return f64::NAN;
+    };
     let Some((phi0, _)) = p.residual(&conditioning.unapply(v)) else {
         return 0.0;
     };
@@ -310,16 +315,17 @@ fn robust_refit(
     Some((subset, p, rms))
 }
 
-/// Linear estimate: the smallest eigenvector of `sum len l l^T`.
-fn linear_point(prepared: &[Prepared], members: &[usize]) -> Vec3 {
+/// Linear estimate: the smallest eigenvector of `sum len l l^T`; `None` if that sum is not
+/// finite (or its eigen-decomposition does not converge).
+fn linear_point(prepared: &[Prepared], members: &[usize]) -> Option<Vec3> {
     let mut m = Mat3::zeros();
     for &i in members {
         let l = prepared[i].line;
         m += l * l.transpose() * prepared[i].len;
     }
-    let eig = m.symmetric_eigen();
+    let eig = crate::geometry::symmetric_eigen(m)?;
     let k = eig.eigenvalues.imin();
-    eig.eigenvectors.column(k).into_owned()
+    Some(eig.eigenvectors.column(k).into_owned())
 }
 
 /// Fit a vanishing point to a given set of segments (tracking: the family is known).
@@ -329,7 +335,10 @@ pub fn fit_family(segments: Vec<Segment>, initial: Option<Vec3>, conditioning: &
     if members.len() < 2 {
         return None;
     }
-    let start = initial.unwrap_or_else(|| linear_point(&prepared, &members));
+    let start = match initial {
+        Some(v) => v,
+        None => linear_point(&prepared, &members)?,
+    };
     let (vanishing, rms) = fit_point(&prepared, &members, start, conditioning)?;
     let support = segments.iter().map(Segment::length).sum();
     Some(Family {
@@ -343,7 +352,11 @@ pub fn fit_family(segments: Vec<Segment>, initial: Option<Vec3>, conditioning: &
 /// Group segments into families and estimate their vanishing points, strongest first.
 pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params) -> Vec<Family> {
     let prepared: Vec<Prepared> = segments.iter().map(|s| Prepared::new(s, conditioning)).collect();
-    let mut remaining: Vec<usize> = (0..segments.len()).collect();
+    // A segment without a positive, finite length has no direction (and would break the
+    // length-weighted draw below): it joins no family.
+    let mut remaining: Vec<usize> = (0..segments.len())
+        .filter(|&i| prepared[i].len > 0.0 && prepared[i].len.is_finite())
+        .collect();
     remaining.sort_by(|&a, &b| prepared[b].len.total_cmp(&prepared[a].len));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed);
     let tau = params.inlier_distance;
@@ -351,6 +364,9 @@ pub fn group(segments: &[Segment], conditioning: &Conditioning, params: &Params)
     let mut rejected = 0;
     while families.len() < params.max_families && remaining.len() >= params.min_family_segments && rejected < 3 {
         let total: f64 = remaining.iter().map(|&i| prepared[i].len).sum();
+        if !(total > 0.0 && total.is_finite()) {
+            break;
+        }
         let cumulative: Vec<f64> = remaining
             .iter()
             .scan(0.0, |acc, &i| {

@@ -130,7 +130,7 @@ fn null_vector(rows: &DMatrix<f64>) -> Option<(nalgebra::DVector<f64>, f64)> {
     let k = rows.ncols();
     // Normal matrix; its eigenvectors are the right singular vectors.
     let normal = rows.transpose() * rows;
-    let eig = normal.symmetric_eigen();
+    let eig = crate::geometry::symmetric_eigen(normal)?;
     let mut order: Vec<usize> = (0..k).collect();
     order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
     let largest = eig.eigenvalues[order[k - 1]].max(0.0).sqrt();
@@ -203,7 +203,9 @@ pub fn plane_solution(g_n: &Mat3, l_star: &Vec3, pairs: &[Pair]) -> Result<(Mat3
                 normal += row * row.transpose();
             }
         }
-        let eig = normal.symmetric_eigen();
+        let Some(eig) = crate::geometry::symmetric_eigen(normal) else {
+            return Err(RotationError::Degenerate(0.0));
+        };
         let mut order = [0usize, 1, 2, 3];
         order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
         let largest = eig.eigenvalues[order[3]].max(0.0).sqrt();
@@ -427,7 +429,7 @@ pub fn nearest_conjugate_rotation(r: &Mat3) -> Option<Mat3> {
     }
     let mu = lambda[k].re;
     let m = r - Mat3::identity() * mu;
-    let svd = m.try_svd(true, true, 1e-15, 200)?;
+    let svd = crate::geometry::svd3(&m, true, true, 1e-15, 200)?;
     let (u_mat, v_t) = (svd.u?, svd.v_t?);
     let mut order = [0usize, 1, 2];
     order.sort_by(|&a, &b| svd.singular_values[b].total_cmp(&svd.singular_values[a]));
@@ -455,7 +457,7 @@ pub fn signed_axis(r: &Mat3) -> Vec3 {
     let m = r - Mat3::identity();
     // A non-finite or non-converging input has no axis; the optical axis stands in (its
     // theta_bar is then not finite either, and the signals stage drops both).
-    let Some(svd) = m.try_svd(false, true, 1e-15, 200) else {
+    let Some(svd) = crate::geometry::svd3(&m, false, true, 1e-15, 200) else {
         return Vec3::z();
     };
     let Some(v_t) = svd.v_t else {
