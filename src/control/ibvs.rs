@@ -101,10 +101,16 @@ impl Controller for Ibvs {
             return Command::hold("the interaction matrix or the feature error is not finite");
         }
         // An iteration-capped SVD: nalgebra's plain `pseudo_inverse` loops forever on
-        // extreme entries (found by tests/control_props.rs).
+        // extreme entries (found by tests/control_props.rs). Unordered, then sorted here as
+        // `try_svd` would: finite entries near 1e300 can still give NaN singular values, and
+        // `try_svd`'s own sort panics on those ("Singular value was NaN").
         let Some(l_pinv) = l
-            .try_svd(true, true, f64::EPSILON, 500)
-            .and_then(|svd| svd.pseudo_inverse(1e-12).ok())
+            .try_svd_unordered(true, true, f64::EPSILON, 500)
+            .filter(|svd| svd.singular_values.iter().all(|s| s.is_finite()))
+            .and_then(|mut svd| {
+                svd.sort_by_singular_values();
+                svd.pseudo_inverse(1e-12).ok()
+            })
         else {
             return Command::hold("the interaction matrix has no pseudo-inverse");
         };
