@@ -100,7 +100,12 @@ fn check(kind: ControllerKind, params: &ControllerParams, signals: &[Signals]) -
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 5000, ..ProptestConfig::default() })]
+    // A fixed seed: the same 5000 cases on every run (`tests/fuzz.rs` explores others).
+    #![proptest_config(ProptestConfig {
+        cases: 5000,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(1),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn every_controller_gives_a_finite_saturated_twist_or_a_held_zero(

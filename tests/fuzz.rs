@@ -32,7 +32,9 @@ use std::time::Duration;
 const CASE_LIMIT: Duration = Duration::from_secs(2);
 
 /// `n` cases, times `AVS_FUZZ_SCALE` (default 1). Shrinking is capped: a hanging case
-/// leaves its thread spinning, and each shrink step that hangs adds one.
+/// leaves its thread spinning, and each shrink step that hangs adds one. The cases come
+/// from a fixed seed, so the suite is the same on every run; `AVS_FUZZ_SEED=N` picks
+/// another seed and `AVS_FUZZ_SEED=random` a fresh one (for exploring).
 fn cases(n: u32) -> ProptestConfig {
     let scale: u32 = std::env::var("AVS_FUZZ_SCALE")
         .ok()
@@ -42,7 +44,18 @@ fn cases(n: u32) -> ProptestConfig {
         cases: n * scale.max(1),
         max_shrink_iters: 200,
         failure_persistence: None,
+        rng_seed: seed(),
         ..ProptestConfig::default()
+    }
+}
+
+/// The fuzz seed: `AVS_FUZZ_SEED` (a number, or `random`), 1 by default.
+fn seed() -> proptest::test_runner::RngSeed {
+    use proptest::test_runner::RngSeed;
+    match std::env::var("AVS_FUZZ_SEED").ok().as_deref() {
+        Some("random") => RngSeed::Random,
+        Some(s) => RngSeed::Fixed(s.parse().unwrap_or(1)),
+        None => RngSeed::Fixed(1),
     }
 }
 
