@@ -145,9 +145,18 @@ pub fn run_one(params: &StudyParams, trial: &Trial, controller: ControllerKind) 
         Ok(())
     });
     match result {
-        Ok(summary) => Outcome::from_run(controller, &summary, &records),
+        Ok(summary) => Outcome::from_run(controller, &summary, &records, hidden_at_end(&spec, &records)),
         Err(e) => Outcome::not_started(controller, e.to_string()),
     }
+}
+
+/// Whether the scene hides the target from the last pose of a run (false without frames).
+pub fn hidden_at_end(spec: &RunSpec, records: &[FrameRecord]) -> bool {
+    let (Some(last), Ok(world)) = (records.last(), spec.scenario.world()) else {
+        return false;
+    };
+    let camera_from_world = last.camera_from_desired * world.desired_from_world;
+    !crate::sim::oracle::target_unoccluded(&world, &spec.scenario.true_camera(), &camera_from_world)
 }
 
 /// Run a slice of a study on every core; `progress` is called once per finished run.

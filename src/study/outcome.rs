@@ -7,7 +7,8 @@
 //! |---|---|
 //! | `diverged` | a non-finite value, or the camera ended farther from the goal than `2 d0 + 0.1 m` (`d0` the initial distance) |
 //! | `target-left-image` | a true target point is outside the image at the end |
-//! | `tracking-lost` | the loop holds at the end because the target is not found, while it is in view |
+//! | `target-hidden` | the loop holds at the end because the target is not found, and the scene hides it (a true ray to the plate meets a wall or the floor first: a path through the room's surfaces) |
+//! | `tracking-lost` | the loop holds at the end because the target is not found, while it is in view and nothing hides it |
 //! | `vanishing-lost` | the loop holds at the end for lack of `R_bar` (too few vanishing points) |
 //! | `signals-invalid` | the loop holds at the end for another reason (degenerate target, `G_n` not rank one, a depth not positive) |
 //! | `controller-hold` | the loop holds at the end on valid signals: the law refused them (2.5D: the homography has no physical decomposition under its nominal `A_hat`) |
@@ -27,6 +28,8 @@ pub enum Failure {
     Diverged,
     /// A target point left the image.
     TargetLeftImage,
+    /// The scene hid the target (the camera's path went behind a wall or under the floor).
+    TargetHidden,
     /// The target stage lost the target while it was in view.
     TrackingLost,
     /// Too few vanishing points for `R_bar`.
@@ -45,8 +48,9 @@ pub enum Failure {
 
 impl Failure {
     /// Every cause, in the order of the reports.
-    pub const ALL: [Failure; 9] = [
+    pub const ALL: [Failure; 10] = [
         Failure::TargetLeftImage,
+        Failure::TargetHidden,
         Failure::TrackingLost,
         Failure::VanishingLost,
         Failure::SignalsInvalid,
@@ -62,6 +66,7 @@ impl Failure {
         match self {
             Failure::Diverged => "diverged",
             Failure::TargetLeftImage => "target-left-image",
+            Failure::TargetHidden => "target-hidden",
             Failure::TrackingLost => "tracking-lost",
             Failure::VanishingLost => "vanishing-lost",
             Failure::SignalsInvalid => "signals-invalid",
@@ -123,9 +128,15 @@ impl Outcome {
         }
     }
 
-    /// From a finished run.
-    pub fn from_run(controller: ControllerKind, summary: &Summary, records: &[FrameRecord]) -> Self {
-        let failure = (!summary.converged).then(|| classify(summary, records));
+    /// From a finished run; `hidden_at_end`: the scene hides the target from the last pose
+    /// ([`crate::sim::oracle::target_unoccluded`] is false).
+    pub fn from_run(
+        controller: ControllerKind,
+        summary: &Summary,
+        records: &[FrameRecord],
+        hidden_at_end: bool,
+    ) -> Self {
+        let failure = (!summary.converged).then(|| classify(summary, records, hidden_at_end));
         let times: Vec<f64> = records
             .iter()
             .map(|r| {
@@ -155,7 +166,7 @@ impl Outcome {
 }
 
 /// The cause of a failed run (module table).
-pub fn classify(summary: &Summary, records: &[FrameRecord]) -> Failure {
+pub fn classify(summary: &Summary, records: &[FrameRecord], hidden_at_end: bool) -> Failure {
     let (Some(first), Some(last)) = (records.first(), records.last()) else {
         return Failure::NotStarted;
     };
@@ -171,6 +182,7 @@ pub fn classify(summary: &Summary, records: &[FrameRecord]) -> Failure {
     }
     if last.command == "hold" {
         return match last.status {
+            "no-target" if hidden_at_end => Failure::TargetHidden,
             "no-target" => Failure::TrackingLost,
             "no-rotation" => Failure::VanishingLost,
             "valid" => Failure::ControllerHold,
