@@ -4,7 +4,7 @@
 //! never a panic.
 
 mod binary;
-use binary::{avs, no_panic, temp_dir};
+use binary::{avs, fields, no_panic, temp_dir};
 
 use opencv::prelude::*;
 use std::path::{Path, PathBuf};
@@ -43,20 +43,6 @@ fn render(dir: &Path, scenario: &str) -> PathBuf {
     let out = run(avs().args(["render", "--scenario"]).arg(&file).arg("--out").arg(&seq));
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     seq
-}
-
-/// Split a CSV line, honouring quoted fields.
-fn fields(line: &str) -> Vec<String> {
-    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
-    for ch in line.chars() {
-        match ch {
-            '"' => quoted = !quoted,
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(ch),
-        }
-    }
-    out.push(cur);
-    out
 }
 
 #[test]

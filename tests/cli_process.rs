@@ -1,25 +1,11 @@
 //! `avs process`, `avs live` and `avs target` through the binary.
 
 mod binary;
-use binary::{avs, no_panic, temp_dir};
+use binary::{avs, fields, no_panic, temp_dir};
 
 use opencv::prelude::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-
-/// Split a CSV line, honouring quoted fields.
-fn fields(line: &str) -> Vec<String> {
-    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
-    for ch in line.chars() {
-        match ch {
-            '"' => quoted = !quoted,
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(ch),
-        }
-    }
-    out.push(cur);
-    out
-}
 
 /// `(header, rows)` of a CSV file.
 fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<String>>) {

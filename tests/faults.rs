@@ -17,16 +17,7 @@ fn read_log(path: &std::path::Path) -> Vec<HashMap<String, String>> {
     lines
         .map(|line| {
             // The `reason` field is quoted and may hold commas.
-            let mut fields = Vec::new();
-            let (mut cur, mut quoted) = (String::new(), false);
-            for ch in line.chars() {
-                match ch {
-                    '"' => quoted = !quoted,
-                    ',' if !quoted => fields.push(std::mem::take(&mut cur)),
-                    c => cur.push(c),
-                }
-            }
-            fields.push(cur);
+            let fields = binary::fields(line);
             assert_eq!(fields.len(), header.len(), "{line}");
             header.iter().cloned().zip(fields).collect()
         })
