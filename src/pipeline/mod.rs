@@ -178,8 +178,9 @@ impl Pipeline {
     }
 
     /// Whether `frame` repeats the last frame's pixels exactly (sensor noise makes two
-    /// real exposures differ); remembers `frame` otherwise. A memcmp and a copy: about
-    /// 50 us at 640x480.
+    /// real exposures differ); remembers `frame` otherwise. A compare that stops at the
+    /// first differing byte, then a copy: a repeated frame costs 23 us at 640x480, 103 us
+    /// at 1280x720 (`cargo bench --bench pipeline -- duplicate`).
     fn repeats_last(&mut self, frame: &GrayImage) -> bool {
         let raw = frame.as_raw();
         if !self.params.accept_duplicates && !self.last_frame.is_empty() && self.last_frame == *raw {

@@ -220,7 +220,7 @@ impl Report {
              controller runs the same trials for {} s at 30 frames/s. `converged`: from some frame to the end, \
              every true error meets the criteria of `avs simulate --measure {}` (see the README).\n",
             if s.measure == crate::closed_loop::Measure::Pixels {
-                ", every line family in view"
+                ", the whole plate hidden by nothing, every line family in view"
             } else {
                 ""
             },
