@@ -103,9 +103,9 @@ pub struct Segment {
     pub final_point_px: f64,
     /// Frames from its start until the errors stay within the reach bounds.
     pub frames_to_reach: Option<usize>,
-    /// Frames held (zero twist), and the status of the first one held.
+    /// Frames held (zero twist).
     pub held: usize,
-    /// The status of the first frame held, if any.
+    /// The first frame held, with its status and reason, if any.
     pub first_hold: Option<String>,
     /// Why the goal could not be taught (then the previous goal is kept).
     pub error: Option<String>,
@@ -190,25 +190,18 @@ fn draw_goal(
     None
 }
 
+/// Non-finite values among the twist, the measured signals and the estimates.
 fn count_non_finite(r: &FrameRecord) -> usize {
-    let mut values: Vec<f64> = r.twist.to_vec();
-    values.extend(r.theta_meas_deg);
-    values.extend(r.alpha1_meas);
-    if let Some(e) = r.ev_meas {
-        values.extend(e.iter());
-    }
-    if let Some((a, b)) = r.estimates {
-        values.extend([a, b]);
-    }
-    values.iter().filter(|x| !x.is_finite()).count()
-}
-
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
+    let ev = r.ev_meas.map(|e| [e[0], e[1], e[2]]).unwrap_or_default();
+    let (eta, phi) = r.estimates.unwrap_or_default();
+    r.twist
+        .iter()
+        .chain(&ev)
+        .chain(&[eta, phi])
+        .chain(r.theta_meas_deg.iter())
+        .chain(r.alpha1_meas.iter())
+        .filter(|x| !x.is_finite())
+        .count()
 }
 
 /// Run `scenario` for `params.frames` frames, moving the goal every `setpoint_every`;
@@ -270,13 +263,7 @@ pub fn run(
         let t0 = std::time::Instant::now();
         let record = session.step(frame, &mut observer)?;
         steps.push(t0.elapsed().as_secs_f64() * 1e3);
-        let t = &record.times;
-        chain.push(
-            [t.detect, t.vanishing, t.signals, t.control]
-                .iter()
-                .flatten()
-                .sum::<f64>(),
-        );
+        chain.push(record.times.chain_ms());
         let bad = count_non_finite(&record);
         non_finite += bad;
         total_non_finite += bad;
@@ -309,7 +296,7 @@ pub fn run(
                 first_frame: frame + 1 - n,
                 frames: n,
                 chain_ms_mean: chain.iter().sum::<f64>() / n as f64,
-                chain_ms_p99: percentile(chain.clone(), 0.99),
+                chain_ms_p99: super::summary::percentile(&chain, 0.99).unwrap_or(0.0),
                 chain_ms_max: chain.iter().copied().fold(0.0, f64::max),
                 step_ms_mean: steps.iter().sum::<f64>() / n as f64,
                 rss_kib: rss,

@@ -52,6 +52,16 @@ pub struct StageTimes {
     pub render: Option<f64>,
 }
 
+impl StageTimes {
+    /// The measurement chain and the controller (no rendering), ms.
+    pub fn chain_ms(&self) -> f64 {
+        [self.detect, self.vanishing, self.signals, self.control]
+            .iter()
+            .flatten()
+            .sum()
+    }
+}
+
 /// Why the desired image could not be taught.
 #[derive(Debug, thiserror::Error)]
 pub enum TeachError {
@@ -95,9 +105,10 @@ pub struct Pipeline {
     tracker: Tracker,
     estimator: Option<Estimator>,
     vanishing_error: Option<String>,
-    /// The last frame's pixels and signals (duplicate detection).
+    /// The last frame's pixels (duplicate detection), and its signals if they were not
+    /// valid (a repeat of it keeps its reason; a repeat of a valid frame is `Duplicate`).
     last_frame: Vec<u8>,
-    last_signals: Option<Signals>,
+    last_hold: Option<Signals>,
 }
 
 fn ms(t: Instant) -> f64 {
@@ -136,7 +147,7 @@ impl Pipeline {
             estimator,
             vanishing_error: vanishing_error.clone(),
             last_frame: Vec::new(),
-            last_signals: None,
+            last_hold: None,
         };
         Ok((
             pipeline,
@@ -174,7 +185,7 @@ impl Pipeline {
             e.reset();
         }
         self.last_frame.clear();
-        self.last_signals = None;
+        self.last_hold = None;
     }
 
     /// Whether `frame` repeats the last frame's pixels exactly (sensor noise makes two
@@ -198,9 +209,9 @@ impl Pipeline {
         let mut times = StageTimes::default();
         let t = Instant::now();
         if self.repeats_last(frame) {
-            let signals = match &self.last_signals {
-                Some(last) if last.status != signals::Status::Valid => last.clone(),
-                _ => Signals::unavailable(&self.desired, signals::Status::Duplicate, &self.params.signals),
+            let signals = match &self.last_hold {
+                Some(last) => last.clone(),
+                None => Signals::unavailable(&self.desired, signals::Status::Duplicate, &self.params.signals),
             };
             times.detect = Some(ms(t));
             return FrameOutput {
@@ -250,7 +261,7 @@ impl Pipeline {
         );
         signals_ms += ms(t);
         times.signals = Some(signals_ms);
-        self.last_signals = Some(signals.clone());
+        self.last_hold = (signals.status != signals::Status::Valid).then(|| signals.clone());
         FrameOutput {
             observation,
             vanishing,

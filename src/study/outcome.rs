@@ -137,16 +137,7 @@ impl Outcome {
         hidden_at_end: bool,
     ) -> Self {
         let failure = (!summary.converged).then(|| classify(summary, records, hidden_at_end));
-        let times: Vec<f64> = records
-            .iter()
-            .map(|r| {
-                let t = &r.times;
-                [t.detect, t.vanishing, t.signals, t.control]
-                    .iter()
-                    .flatten()
-                    .sum::<f64>()
-            })
-            .collect();
+        let times: Vec<f64> = records.iter().map(|r| r.times.chain_ms()).collect();
         Outcome {
             controller,
             converged: summary.converged,

@@ -6,6 +6,7 @@
 //! trials' outcomes in index order, so one seed gives one report, however it was sharded.
 
 use super::{Failure, ShardResults, StudyParams};
+use crate::closed_loop::summary::percentile;
 use crate::control::ControllerKind;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -83,17 +84,6 @@ pub struct Report {
     pub by_calibration: Vec<Bin>,
     /// Measured, machine-dependent: not part of the seeded results.
     pub timing: Vec<Timing>,
-}
-
-fn percentile(values: &[f64], p: f64) -> Option<f64> {
-    if values.is_empty() {
-        return None;
-    }
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    // Nearest rank.
-    let rank = ((p * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    Some(v[rank - 1])
 }
 
 fn median(values: &[f64]) -> Option<f64> {
