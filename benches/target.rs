@@ -1,10 +1,10 @@
 //! Target stage speed at 640x480 and 1280x720 on the built-in scenarios' initial views:
-//! detection from scratch (disks, marker) and tracking the four points frame to frame.
+//! detection from scratch against the taught target (disks, marker), teaching itself, and tracking the four points frame to frame.
 //! `cargo bench --bench target`
 
 mod common;
 
-use avs::target::{detect, Params, Tracker};
+use avs::target::{detect, teach, Params, Tracker};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 fn bench_target(c: &mut Criterion) {
@@ -14,14 +14,19 @@ fn bench_target(c: &mut Criterion) {
             // Three frames of a steady motion: the tracker sees the first two, the third is
             // timed (the steady state of tracking).
             let scene = common::scene(name, size, 3);
-            let model = scene.scenario.target_model();
+            // Taught from the desired image, as the pipeline does.
+            let model = teach(&scene.desired, &scene.scenario.target_prior(), None, &Params::default())
+                .expect("the target is in the desired view");
             let label = &scene.label;
             let [frame0, frame1, frame2] = [&scene.frames[0], &scene.frames[1], &scene.frames[2]];
             detect(frame0, &model, &Params::default(), None).expect("the target is in view");
+            group.bench_function(format!("{label}/teach/{name}"), |b| {
+                b.iter(|| teach(&scene.desired, &scene.scenario.target_prior(), None, &Params::default()).expect("taught"))
+            });
             group.bench_function(format!("{label}/detect/{name}"), |b| {
                 b.iter(|| detect(frame0, &model, &Params::default(), None).expect("found"))
             });
-            let mut first = Tracker::new(model, Params::default(), None);
+            let mut first = Tracker::new(model.clone(), Params::default());
             first.process(frame0).expect("detected");
             // The first tracked frame: no velocity yet, the prediction is the last position.
             group.bench_function(format!("{label}/track-first/{name}"), |b| {
@@ -31,7 +36,7 @@ fn bench_target(c: &mut Criterion) {
                     BatchSize::SmallInput,
                 )
             });
-            let mut primed = Tracker::new(model, Params::default(), None);
+            let mut primed = Tracker::new(model.clone(), Params::default());
             primed.process(frame0).expect("detected");
             primed.process(frame1).expect("tracked");
             group.bench_function(format!("{label}/track/{name}"), |b| {

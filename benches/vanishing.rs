@@ -6,7 +6,7 @@
 mod common;
 
 use avs::bridge::lines::{detect_segments, LineDetector};
-use avs::target::{detect, Params as TargetParams};
+use avs::target::{detect, teach, Params as TargetParams};
 use avs::vanishing::{Estimator, Params, Reference};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
@@ -15,7 +15,7 @@ fn bench_vanishing(c: &mut Criterion) {
     for size in common::SIZES {
         let scene = common::scene("default", size, 3);
         let label = &scene.label;
-        let model = scene.scenario.target_model();
+        let model = teach(&scene.desired, &scene.scenario.target_prior(), None, &TargetParams::default()).expect("target");
         let points: Vec<_> = scene
             .frames
             .iter()
@@ -25,11 +25,9 @@ fn bench_vanishing(c: &mut Criterion) {
                     .points
             })
             .collect();
-        let p_star = detect(&scene.desired, &model, &TargetParams::default(), None)
-            .expect("target")
-            .points;
+        let p_star = model.points;
         let params = Params::default();
-        let reference = Reference::from_image(&scene.desired, Some(p_star), &params).expect("reference");
+        let reference = Reference::from_image(&scene.desired, Some(p_star.into()), &params).expect("reference");
         let frame0 = &scene.frames[0];
 
         group.bench_function(format!("{label}/lsd-plain"), |b| {

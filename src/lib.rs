@@ -23,6 +23,7 @@
 
 pub mod bridge;
 pub mod closed_loop;
+pub mod design;
 pub mod control;
 pub mod edge;
 pub mod geometry;

@@ -269,14 +269,10 @@ fn target_writes_a_printable_page() {
         let img = image::open(&path).unwrap().to_luma8();
         assert_eq!((img.width(), img.height()), size, "{kind}");
     }
-    // The printed disks are found by the target stage, with the mark giving the labels.
+    // The printed disks are found by the target stage with no prior, the mark giving the labels.
     let page = image::open(dir.join("disks.png")).unwrap().to_luma8();
-    let model = avs::target::TargetModel::Disks {
-        radius_over_side: 0.1,
-        polarity: avs::target::Polarity::Dark,
-        marked: true,
-    };
-    let det = avs::target::detect(&page, &model, &avs::target::Params::default(), None).unwrap();
+    let det = avs::target::teach(&page, &avs::target::TargetPrior::Auto, None, &avs::target::Params::default()).unwrap();
+    assert_eq!(det.describe(), "4 dark dots (marked)");
     // 125 mm at 100 dpi is 492.1 px between centres.
     let side = det.points[0].distance(&det.points[1]);
     assert!((side - 125.0 / 25.4 * 100.0).abs() < 1.0, "side {side} px");

@@ -211,7 +211,7 @@ fn a_repeated_frame_is_a_duplicate_and_keeps_a_hold_reason() {
     let camera = scenario.true_camera();
     let params = scenario.render_params();
     let desired = avs::sim::render(&world, &camera, &world.desired_from_world, &params, 0);
-    let (mut pipeline, _) = Pipeline::teach(&desired, scenario.target_model(), Params::default()).unwrap();
+    let (mut pipeline, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, Params::default()).unwrap();
     let camera_from_world = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
     let frame = avs::sim::render(&world, &camera, &camera_from_world, &params, 1);
     assert_eq!(pipeline.process(&frame).signals.status, Status::Valid);
@@ -228,7 +228,7 @@ fn a_repeated_frame_is_a_duplicate_and_keeps_a_hold_reason() {
         accept_duplicates: true,
         ..Params::default()
     };
-    let (mut accepting, _) = Pipeline::teach(&desired, scenario.target_model(), stages).unwrap();
+    let (mut accepting, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, stages).unwrap();
     assert_eq!(accepting.process(&frame).signals.status, Status::Valid);
     assert_eq!(accepting.process(&frame).signals.status, Status::Valid);
 }

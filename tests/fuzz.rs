@@ -18,7 +18,7 @@ use avs::geometry::{self, conic, decompose, homography, so3, Conditioning, Mat3,
 use avs::scenario::{Scenario, BUILTIN};
 use avs::signals::{self, Status};
 use avs::target::moments::{fit_disk, DiskFitParams};
-use avs::target::{self, Polarity, TargetModel};
+use avs::target::{self, DiskLayout, DiskPrior, Polarity, TargetPrior};
 use avs::vanishing::families::{fit_family, group};
 use avs::vanishing::rotation::{self as rot, Pair};
 use avs::vanishing::{correspond, Reference, RotationSurrogate, Segment};
@@ -718,7 +718,7 @@ proptest! {
                 check_family(&f)?;
             }
             let target = Some([PixelPoint::new(220.0, 140.0), PixelPoint::new(420.0, 140.0), PixelPoint::new(420.0, 340.0), PixelPoint::new(220.0, 340.0)]);
-            let reference = Reference::from_families(found_ref, (640, 480), target, &params);
+            let reference = Reference::from_families(found_ref, (640, 480), target.map(Into::into), &params);
             let labels = correspond::correspond(&reference, &found_cur, g.as_ref(), None, &params);
             if labels.len() != reference.families.len() || labels.iter().flatten().any(|&c| c >= found_cur.len()) {
                 return Err(format!("labels {labels:?}"));
@@ -788,15 +788,24 @@ proptest! {
     ) {
         let what = format!("{}x{} image, centre {c:?}, covariance {cov:?}, marked {marked}", img.width(), img.height());
         verdict(guarded(what, move || {
-            let model = TargetModel::Disks { radius_over_side: 0.15, polarity: Polarity::Dark, marked };
-            match target::detect(&img, &model, &target::Params::default(), None) {
-                Ok(d) => {
-                    if !d.points.iter().all(|p| p.is_finite()) {
-                        return Err(format!("detected points {:?}", d.points));
+            let printed = TargetPrior::Disks(DiskPrior { polarity: Some(Polarity::Dark), marked: Some(marked), layout: Some(DiskLayout::square(0.15)) });
+            let params = target::Params::default();
+            for prior in [printed, TargetPrior::Auto] {
+                match target::teach(&img, &prior, None, &params) {
+                    Ok(model) => {
+                        if !model.points.iter().all(|p| p.is_finite()) {
+                            return Err(format!("taught points {:?}", model.points));
+                        }
+                        // The same image as a later frame.
+                        match target::detect(&img, &model, &params, None) {
+                            Ok(d) if !d.points.iter().all(|p| p.is_finite()) => return Err(format!("detected points {:?}", d.points)),
+                            Err(e) if e.to_string().trim().is_empty() => return Err("empty detection error".into()),
+                            _ => {}
+                        }
                     }
+                    Err(e) if e.to_string().trim().is_empty() => return Err("empty teaching error".into()),
+                    Err(_) => {}
                 }
-                Err(e) if e.to_string().trim().is_empty() => return Err("empty detection error".into()),
-                Err(_) => {}
             }
             let cov = nalgebra::Matrix2::new(cov[0], cov[1], cov[1], cov[2]);
             let center = PixelPoint::new(c.0, c.1);

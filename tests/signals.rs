@@ -214,14 +214,14 @@ fn rendered(seed: u64, render_params: RenderParams, title: &str) -> Rendered {
             &world,
             &(camera_from_world * world.desired_from_world.inverse()),
         );
-        let p_star = target::detect(&desired, &model(), &target::Params::default(), None)
+        let p_star = target::teach(&desired, &prior(), None, &target::Params::default())
             .unwrap()
             .points;
-        let p = target::detect(&image, &model(), &target::Params::default(), None)
+        let p = target::teach(&image, &prior(), None, &target::Params::default())
             .unwrap()
             .points;
         let params = vanishing::Params::default();
-        let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
+        let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
         let result = estimator.process(&image, Some(&p));
         let rotation = result.estimate.as_ref().map(|e| &e.rotation).map_err(|e| e.to_string());
         let s = compute(&p_star, Some(&p), rotation, &Params::default());

@@ -5,7 +5,10 @@ use avs::geometry::{PixelPoint, Pose, Vec3};
 use avs::sim::trajectory::viewing_pose;
 use avs::sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
 use avs::sim::{render, RenderParams, TrueCamera};
-use avs::target::{detect, LossReason, MarkerDictionary, Params, PointStatus, Polarity, TargetModel, Tracker};
+use avs::target::{
+    detect, teach, DiskLayout, DiskPrior, LossReason, MarkerDictionary, MarkerPrior, Params, PointStatus, Polarity,
+    TargetModel, TargetPrior, Tracker,
+};
 use rand::{Rng, SeedableRng};
 
 const SIDE: f64 = 0.2;
@@ -34,12 +37,13 @@ fn disk_world(seed: u64, mark: bool, polarity: Polarity) -> World {
     )
 }
 
-fn disk_model(mark: bool, polarity: Polarity) -> TargetModel {
-    TargetModel::Disks {
-        radius_over_side: RADIUS / SIDE,
-        polarity,
-        marked: mark,
-    }
+/// The design of [`disk_world`]'s target, as the stage is told it.
+fn disk_model(mark: bool, polarity: Polarity) -> TargetPrior {
+    TargetPrior::Disks(DiskPrior {
+        polarity: Some(polarity),
+        marked: Some(mark),
+        layout: Some(DiskLayout::square(RADIUS / SIDE)),
+    })
 }
 
 /// True pixels of `O_1..O_4`.
@@ -105,7 +109,7 @@ fn detection_accuracy(
     seed: u64,
     render_params: RenderParams,
     world: impl Fn(u64) -> World,
-    model: &TargetModel,
+    model: &TargetPrior,
 ) -> Accuracy {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
@@ -114,7 +118,7 @@ fn detection_accuracy(
         let (camera, pose) = random_view(&mut rng, &world);
         let image = render(&world, &camera, &pose, &render_params, i as u64);
         let expected = truth(&camera, &world, &pose).unwrap();
-        match detect(&image, model, &Params::default(), None) {
+        match teach(&image, model, None, &Params::default()) {
             Ok(found) => {
                 for e in errors(&found.points, &expected) {
                     sum2 += e * e;
@@ -188,8 +192,8 @@ fn ellipse_centre_correction_removes_the_perspective_bias() {
         };
         let image = render(&world, &camera, &pose, &RenderParams::default(), 0);
         let expected = truth(&camera, &world, &pose).unwrap();
-        let a = detect(&image, &model, &Params::default(), None).unwrap();
-        let b = detect(&image, &model, &raw, None).unwrap();
+        let a = teach(&image, &model, None, &Params::default()).unwrap();
+        let b = teach(&image, &model, None, &raw).unwrap();
         corrected2 += errors(&a.points, &expected).iter().map(|e| e * e).sum::<f64>();
         raw2 += errors(&b.points, &expected).iter().map(|e| e * e).sum::<f64>();
         n += 4;
@@ -209,9 +213,8 @@ fn symmetric_target_takes_the_labels_of_least_rotation_from_the_desired_image() 
         let camera = TrueCamera::new(640, 480, [820.0, 0.0, 800.0, 322.0, 236.0]);
         let desired = world.desired_from_world;
         let reference_image = render(&world, &camera, &desired, &RenderParams::default(), 0);
-        let reference = detect(&reference_image, &model, &Params::default(), None)
-            .unwrap()
-            .points;
+        let taught = teach(&reference_image, &model, None, &Params::default()).unwrap();
+        let reference = taught.points;
         // Canonical labels in the desired image: the true ones (the desired view is upright).
         let desired_truth = truth(&camera, &world, &desired).unwrap();
         assert!(errors(&reference, &desired_truth).iter().all(|e| *e < 0.1));
@@ -223,7 +226,7 @@ fn symmetric_target_takes_the_labels_of_least_rotation_from_the_desired_image() 
             (rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05)),
         );
         let image = render(&world, &camera, &pose, &RenderParams::default(), 1);
-        let found = detect(&image, &model, &Params::default(), Some(&reference)).unwrap();
+        let found = detect(&image, &taught, &Params::default(), None).unwrap();
         let expected = truth(&camera, &world, &pose).unwrap();
         for (k, e) in errors(&found.points, &expected).iter().enumerate() {
             assert!(*e < 0.1, "view {i}, O_{}: {e} px (label swapped?)", k + 1);
@@ -267,15 +270,15 @@ fn track_camera() -> TrueCamera {
     TrueCamera::new(640, 480, [760.0, 3.0, 745.0, 330.0, 228.0])
 }
 
-/// The desired image's labelled points (canonical labels from the desired view).
-fn reference(world: &World, camera: &TrueCamera, model: &TargetModel) -> [PixelPoint; 4] {
+/// The target taught from the desired image (canonical labels from the desired view).
+fn reference(world: &World, camera: &TrueCamera, model: &TargetPrior) -> TargetModel {
     let image = render(world, camera, &world.desired_from_world, &RenderParams::default(), 0);
-    detect(&image, model, &Params::default(), None).unwrap().points
+    teach(&image, model, None, &Params::default()).unwrap()
 }
 
 /// Track a sequence; return per frame the statuses and the errors per label.
-fn track(frames: &[Frame], model: TargetModel, reference: [PixelPoint; 4]) -> Vec<([PointStatus; 4], [f64; 4])> {
-    let mut tracker = Tracker::new(model, Params::default(), Some(reference));
+fn track(frames: &[Frame], model: TargetModel) -> Vec<([PointStatus; 4], [f64; 4])> {
+    let mut tracker = Tracker::new(model, Params::default());
     frames
         .iter()
         .map(|f| {
@@ -305,7 +308,7 @@ fn assert_tracked(name: &str, result: &[([PointStatus; 4], [f64; 4])], tolerance
     eprintln!("{name}: {} frames, worst error {worst:.3} px", result.len());
 }
 
-fn symmetric_world(seed: u64) -> (World, TargetModel) {
+fn symmetric_world(seed: u64) -> (World, TargetPrior) {
     (
         disk_world(seed, false, Polarity::Dark),
         disk_model(false, Polarity::Dark),
@@ -326,7 +329,7 @@ fn tracks_a_full_turn_about_the_optical_axis_without_swapping_labels() {
             (0.02, -0.01),
         )
     });
-    let result = track(&frames, model, reference(&world, &camera, &model));
+    let result = track(&frames, reference(&world, &camera, &model));
     assert_tracked("full turn", &result, 0.15);
 }
 
@@ -344,7 +347,7 @@ fn tracks_a_threefold_change_of_scale() {
         };
         viewing_pose(d, 20f64.to_radians(), 2.0, 0.3 * t, (0.0, 0.0))
     });
-    let result = track(&frames, model, reference(&world, &camera, &model));
+    let result = track(&frames, reference(&world, &camera, &model));
     assert_tracked("threefold scale", &result, 0.15);
 }
 
@@ -374,7 +377,7 @@ fn tracks_through_motion_blur() {
             }
         })
         .collect();
-    let result = track(&frames, model, reference(&world, &camera, &model));
+    let result = track(&frames, reference(&world, &camera, &model));
     // A smeared disk's centroid is the mean of its positions, not the mid-exposure one
     // (0.1 px here at the turning points), and its smeared conic misleads the perspective
     // correction (up to 0.7 px at full speed): labels and track are what this asserts.
@@ -404,7 +407,7 @@ fn tracks_through_a_lighting_ramp() {
             }
         })
         .collect();
-    let result = track(&frames, model, reference(&world, &camera, &model));
+    let result = track(&frames, reference(&world, &camera, &model));
     assert_tracked("lighting ramp", &result, 0.2);
 }
 
@@ -430,7 +433,7 @@ fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
             }
         })
         .collect();
-    let result = track(&frames, model, reference(&world, &camera, &model));
+    let result = track(&frames, reference(&world, &camera, &model));
     let mut lost_frames = Vec::new();
     for (i, (status, err)) in result.iter().enumerate() {
         for k in [0, 1, 3] {
@@ -482,10 +485,10 @@ fn marker_world(seed: u64) -> World {
     )
 }
 
-const MARKER: TargetModel = TargetModel::Marker {
-    dictionary: MarkerDictionary::AprilTag36h11,
-    id: 17,
-};
+const MARKER: TargetPrior = TargetPrior::Marker(MarkerPrior {
+    dictionary: Some(MarkerDictionary::AprilTag36h11),
+    id: Some(17),
+});
 
 #[test]
 fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
@@ -525,7 +528,7 @@ fn tracks_a_marker_through_a_turn_and_an_approach() {
             (0.0, 0.0),
         )
     });
-    let result = track(&frames, MARKER, [PixelPoint::default(); 4]);
+    let result = track(&frames, reference(&world, &camera, &MARKER));
     assert_tracked("marker turn and approach", &result, 0.15);
 }
 
@@ -535,10 +538,11 @@ fn bad_frames_give_typed_errors_or_statuses_never_a_panic() {
     let model = disk_model(true, Polarity::Dark);
     let tiny = image::GrayImage::new(8, 8);
     assert!(matches!(
-        detect(&tiny, &model, &Params::default(), None),
+        teach(&tiny, &model, None, &Params::default()),
         Err(TargetError::BadImage { .. })
     ));
-    let mut tracker = Tracker::new(model, Params::default(), None);
+    let disk_world = disk_world(48, true, Polarity::Dark);
+    let mut tracker = Tracker::new(reference(&disk_world, &track_camera(), &model), Params::default());
     assert!(matches!(tracker.process(&tiny), Err(TargetError::BadImage { .. })));
     // Uniform, pure noise, saturated: no target.
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
@@ -550,14 +554,18 @@ fn bad_frames_give_typed_errors_or_statuses_never_a_panic() {
     ] {
         assert!(matches!(tracker.process(&img), Err(TargetError::NotFound { .. })));
         assert!(matches!(
-            detect(&img, &MARKER, &Params::default(), None),
-            Err(TargetError::NotFound { .. })
+            teach(&img, &MARKER, None, &Params::default()),
+            Err(TargetError::MarkerNotFound { .. })
+        ));
+        assert!(matches!(
+            teach(&img, &TargetPrior::Auto, None, &Params::default()),
+            Err(TargetError::NothingFound(_))
         ));
     }
     // A tracked target that leaves the image: its points are reported out of the image.
     let (world, model) = symmetric_world(47);
     let camera = track_camera();
-    let mut tracker = Tracker::new(model, Params::default(), Some(reference(&world, &camera, &model)));
+    let mut tracker = Tracker::new(reference(&world, &camera, &model), Params::default());
     let mut left = false;
     for i in 0..40 {
         let pose = viewing_pose(1.0, 0.0, 0.0, 0.0, (0.012 * i as f64, 0.0));

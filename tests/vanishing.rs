@@ -9,7 +9,7 @@ use avs::geometry::{Mat3, Pose, Vec3};
 use avs::sim::oracle::{visible_family_lengths, Truth};
 use avs::sim::world::{Layout, World};
 use avs::sim::{render, RenderParams, TrueCamera};
-use avs::target::{self, TargetModel};
+use avs::target::{self, TargetPrior};
 use avs::vanishing::{Estimator, FamilyStatus, Mode, Params, Reference, VanishingError};
 use rand::SeedableRng;
 
@@ -108,15 +108,15 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
         );
         let a = camera.true_intrinsics().matrix();
         let a_inv = camera.true_intrinsics().inverse_matrix();
-        let desired_target = target::detect(&desired_image, &model(), &target::Params::default(), None)
+        let desired_target = target::teach(&desired_image, &prior(), None, &target::Params::default())
             .expect("target in the desired image");
-        let current_target = target::detect(&image, &model(), &target::Params::default(), None);
+        let current_target = target::teach(&image, &prior(), None, &target::Params::default());
         if std::env::var("AVS_DEBUG").is_ok() {
             if let Err(e) = &current_target {
                 println!("target not found: {e}");
             }
         }
-        let reference = Reference::from_image(&desired_image, Some(desired_target.points), &params).unwrap();
+        let reference = Reference::from_image(&desired_image, Some(desired_target.points.into()), &params).unwrap();
         let mut estimator = Estimator::new(reference.clone(), params.clone());
         let result = estimator.process(&image, current_target.as_ref().ok().map(|d| &d.points));
         report.views += 1;
@@ -298,15 +298,15 @@ fn degenerate(layout: Layout) -> Result<(), VanishingError> {
     let desired = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 0);
     let pose = avs::sim::trajectory::viewing_pose(0.9, 0.35, 0.7, 0.5, (0.02, -0.03));
     let image = render(&world, &camera, &pose, &RenderParams::default(), 1);
-    let model = model();
-    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+    let model = prior();
+    let p_star = target::teach(&desired, &model, None, &target::Params::default())
         .unwrap()
         .points;
-    let p = target::detect(&image, &model, &target::Params::default(), None)
+    let p = target::teach(&image, &model, None, &target::Params::default())
         .unwrap()
         .points;
     let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
+    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
     let result = estimator.process(&image, Some(&p));
     result.estimate.map(|_| ())
 }
@@ -344,14 +344,14 @@ fn reference_label(reference: &Reference, camera: &TrueCamera, world: &World, k:
 
 /// The reference taught from the desired image of `world` (noise-free render, target
 /// detected by the target stage), with the target model and default parameters.
-fn teach(world: &World, camera: &TrueCamera) -> (Reference, TargetModel, Params) {
+fn teach(world: &World, camera: &TrueCamera) -> (Reference, TargetPrior, Params) {
     let desired = render(world, camera, &world.desired_from_world, &RenderParams::default(), 0);
-    let model = model();
-    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+    let model = prior();
+    let p_star = target::teach(&desired, &model, None, &target::Params::default())
         .unwrap()
         .points;
     let params = Params::default();
-    let reference = Reference::from_image(&desired, Some(p_star), &params).unwrap();
+    let reference = Reference::from_image(&desired, Some(p_star.into()), &params).unwrap();
     (reference, model, params)
 }
 
@@ -366,7 +366,7 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
     let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.3), Vec3::new(0.02, -0.01, 0.05))
         * world.desired_from_world;
     let image = render(&world, &camera, &pose, &RenderParams::default(), 1);
-    let p = target::detect(&image, &model, &target::Params::default(), None)
+    let p = target::teach(&image, &model, None, &target::Params::default())
         .unwrap()
         .points;
     let mut estimator = Estimator::new(reference, params);
@@ -395,13 +395,13 @@ fn tracking_follows_the_families_along_an_approach() {
         ..RenderParams::default()
     };
     let desired = render(&world, &camera, &world.desired_from_world, &render_params, 1000);
-    let model = model();
-    let p_star = target::detect(&desired, &model, &target::Params::default(), None)
+    let model = prior();
+    let p_star = target::teach(&desired, &model, None, &target::Params::default())
         .unwrap()
         .points;
     let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star), &params).unwrap(), params);
-    let mut tracker = target::Tracker::new(model, target::Params::default(), Some(p_star));
+    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
+    let mut tracker = target::Tracker::new(target::teach(&desired, &model, None, &target::Params::default()).unwrap(), target::Params::default());
     let (mut tracked, mut worst, mut labels) = (0, 0.0f64, None);
     for (k, step) in path.iter().enumerate() {
         let camera_from_desired = step.desired_from_camera.inverse();
@@ -443,7 +443,7 @@ fn bad_frames_give_errors_not_panics() {
     let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.2), Vec3::new(0.02, -0.01, 0.05))
         * world.desired_from_world;
     let good = render(&world, &camera, &pose, &RenderParams::default(), 1);
-    let p = target::detect(&good, &model, &target::Params::default(), None)
+    let p = target::teach(&good, &model, None, &target::Params::default())
         .unwrap()
         .points;
     for image in [

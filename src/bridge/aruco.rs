@@ -3,16 +3,34 @@
 use super::{CvContext, CvError};
 use crate::geometry::PixelPoint;
 use crate::sim::world::MarkerBits;
-use crate::target::MarkerDictionary;
+use crate::design::MarkerDictionary;
 use image::GrayImage;
 use opencv::core::{Mat, MatTraitConst, Point2f, Vector};
 use opencv::{aruco, prelude::*};
 
 fn dictionary_name(d: MarkerDictionary) -> aruco::PREDEFINED_DICTIONARY_NAME {
     match d {
-        MarkerDictionary::AprilTag36h11 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11,
         MarkerDictionary::Aruco4x4_50 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_4X4_50,
+        MarkerDictionary::Aruco4x4_100 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_4X4_100,
+        MarkerDictionary::Aruco4x4_250 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_4X4_250,
+        MarkerDictionary::Aruco4x4_1000 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_4X4_1000,
+        MarkerDictionary::Aruco5x5_50 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_5X5_50,
+        MarkerDictionary::Aruco5x5_100 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_5X5_100,
+        MarkerDictionary::Aruco5x5_250 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_5X5_250,
+        MarkerDictionary::Aruco5x5_1000 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_5X5_1000,
+        MarkerDictionary::Aruco6x6_50 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_50,
+        MarkerDictionary::Aruco6x6_100 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_100,
         MarkerDictionary::Aruco6x6_250 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_250,
+        MarkerDictionary::Aruco6x6_1000 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_6X6_1000,
+        MarkerDictionary::Aruco7x7_50 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_7X7_50,
+        MarkerDictionary::Aruco7x7_100 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_7X7_100,
+        MarkerDictionary::Aruco7x7_250 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_7X7_250,
+        MarkerDictionary::Aruco7x7_1000 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_7X7_1000,
+        MarkerDictionary::ArucoOriginal => aruco::PREDEFINED_DICTIONARY_NAME::DICT_ARUCO_ORIGINAL,
+        MarkerDictionary::AprilTag16h5 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_16h5,
+        MarkerDictionary::AprilTag25h9 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_25h9,
+        MarkerDictionary::AprilTag36h10 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h10,
+        MarkerDictionary::AprilTag36h11 => aruco::PREDEFINED_DICTIONARY_NAME::DICT_APRILTAG_36h11,
     }
 }
 
@@ -62,6 +80,15 @@ pub fn marker_cells(dictionary: MarkerDictionary) -> Result<usize, CvError> {
 /// dictionary's order (clockwise on screen from the marker's top-left). Corners are
 /// OpenCV's contour-polygon estimates, good to about half a pixel; refine them.
 pub fn detect_markers(image: &GrayImage, dictionary: MarkerDictionary) -> Result<Vec<(u32, [PixelPoint; 4])>, CvError> {
+    detect_markers_with(image, dictionary, None)
+}
+
+/// [`detect_markers`] with OpenCV's `errorCorrectionRate` set (`None`: its default, 0.6).
+pub fn detect_markers_with(
+    image: &GrayImage,
+    dictionary: MarkerDictionary,
+    error_correction_rate: Option<f64>,
+) -> Result<Vec<(u32, [PixelPoint; 4])>, CvError> {
     let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
     let src = super::blobs::borrow_mat(image)?;
     let mut corners: Vector<Vector<Point2f>> = Vector::new();
@@ -72,6 +99,9 @@ pub fn detect_markers(image: &GrayImage, dictionary: MarkerDictionary) -> Result
     // quadrilaterals a cell apart. The default (5% of the perimeter, i.e. a fifth of a
     // side) drops the inner one, which is the marker; keep both and let decoding decide.
     params.set_min_marker_distance_rate(0.01);
+    if let Some(rate) = error_correction_rate {
+        params.set_error_correction_rate(rate);
+    }
     let mut rejected: Vector<Vector<Point2f>> = Vector::new();
     aruco::detect_markers(&src, &dict, &mut corners, &mut ids, &params, &mut rejected).cv("detectMarkers")?;
     let mut out = Vec::with_capacity(ids.len());

@@ -6,7 +6,7 @@
 
 use super::{CvContext, CvError};
 use crate::geometry::PixelPoint;
-use crate::target::Polarity;
+use crate::design::Polarity;
 use image::GrayImage;
 use nalgebra::Matrix2;
 use opencv::core::{Mat, Point, Vector};

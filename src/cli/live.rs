@@ -34,9 +34,9 @@ pub struct LiveArgs {
     /// `adaptive`, `adaptive-frozen`, `ibvs` or `2.5d`.
     #[arg(long, default_value = "adaptive", value_parser = super::simulate::parse_controller)]
     pub controller: ControllerKind,
-    /// `disks` or `marker` (see `avs target`).
-    #[arg(long, default_value = "disks")]
-    pub target: String,
+    /// Which target (default: found in the view taught).
+    #[command(flatten)]
+    pub choice: super::choice::TargetChoice,
 }
 
 const WINDOW: &str = "avs live (space/d: teach, r: reset, s: snapshot, q: quit)";
@@ -46,8 +46,14 @@ struct Taught {
     controller: Box<dyn control::Controller>,
 }
 
-fn teach(frame: &GrayImage, model: avs::target::TargetModel, kind: ControllerKind) -> Result<Taught, String> {
-    let (chain, taught) = Pipeline::teach(frame, model, pipeline::Params::default()).map_err(|e| e.to_string())?;
+fn teach(
+    frame: &GrayImage,
+    prior: &avs::target::TargetPrior,
+    points: Option<&[avs::geometry::PixelPoint; 4]>,
+    kind: ControllerKind,
+) -> Result<Taught, String> {
+    let (chain, taught) = Pipeline::teach(frame, prior, points, pipeline::Params::default())
+        .map_err(|e| format!("{e}{}", super::choice::how_to_choose(&e, true)))?;
     if let Some(why) = taught.vanishing_error {
         eprintln!("avs: taught without a vanishing reference ({why}): no R_bar, no command");
     }
@@ -84,7 +90,7 @@ fn hints(command: &Command) -> String {
 
 /// Run `avs live`.
 pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
-    let model = super::process::target_model(&args.target)?;
+    let prior = args.choice.prior()?;
     let mut source = match args.camera.parse::<i32>() {
         Ok(index) => VideoFrames::open_camera(index).map_err(|e| anyhow::anyhow!("{e} (no such camera?)"))?,
         Err(_) => VideoFrames::open_file(&args.camera).map_err(|e| anyhow::anyhow!("{e}"))?,
@@ -92,7 +98,7 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
     let mut taught = match &args.desired {
         Some(path) => {
             let img = read_gray(path).map_err(|e| anyhow::anyhow!("desired image {e}"))?;
-            Some(teach(&img, model, args.controller).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+            Some(teach(&img, &prior, args.choice.points(), args.controller).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
         }
         None => None,
     };
@@ -131,7 +137,7 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
         }
         // Headless without a desired image: teach from the first frame with the target.
         if taught.is_none() && args.headless {
-            taught = teach(&frame, model, args.controller).ok();
+            taught = teach(&frame, &prior, args.choice.points(), args.controller).ok();
         }
         let overlay = match &mut taught {
             Some(t) if (frame.width(), frame.height()) != t.chain.size() => {
@@ -192,7 +198,7 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
             let key = highgui::wait_key(1).context("reading the keyboard")?;
             match key {
                 k if k == 'q' as i32 || k == 27 => break,
-                k if k == ' ' as i32 || k == 'd' as i32 => match teach(&frame, model, args.controller) {
+                k if k == ' ' as i32 || k == 'd' as i32 => match teach(&frame, &prior, args.choice.points(), args.controller) {
                     Ok(t) => {
                         taught = Some(t);
                         eprintln!("avs: desired view taught at frame {frame_index}");

@@ -1,6 +1,7 @@
 //! The `avs` command line: one submodule per subcommand.
 
 pub mod bench;
+pub mod choice;
 pub mod live;
 pub mod process;
 pub mod render;

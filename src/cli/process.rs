@@ -8,7 +8,6 @@ use avs::control::{self, ControllerKind, ControllerParams};
 use avs::overlay::Overlay;
 use avs::pipeline::record::{csv_row, csv_unreadable_row, json_line, json_unreadable, SIGNALS_HEADER};
 use avs::pipeline::{self, Pipeline};
-use avs::target::TargetModel;
 use image::GrayImage;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -37,25 +36,9 @@ pub struct ProcessArgs {
     /// Write annotated frames to `overlay/` in the output folder.
     #[arg(long)]
     pub overlay: bool,
-    /// The target: `disks` (marked disks, radius 0.1 of the side) or `marker`.
-    #[arg(long, default_value = "disks")]
-    pub target: String,
-}
-
-/// The target model named on the command line.
-pub fn target_model(name: &str) -> anyhow::Result<TargetModel> {
-    Ok(match name {
-        "disks" => TargetModel::Disks {
-            radius_over_side: 0.1,
-            polarity: avs::target::Polarity::Dark,
-            marked: true,
-        },
-        "marker" => TargetModel::Marker {
-            dictionary: avs::target::MarkerDictionary::AprilTag36h11,
-            id: 0,
-        },
-        other => bail!("unknown target '{other}' (disks or marker)"),
-    })
+    /// Which target (default: found in the desired image).
+    #[command(flatten)]
+    pub choice: super::choice::TargetChoice,
 }
 
 /// Write an OpenCV image atomically: to `<stem>.tmp.<ext>` (OpenCV picks the format by the
@@ -125,7 +108,7 @@ impl Source {
 
 /// Run `avs process`.
 pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
-    let model = target_model(&args.target)?;
+    let prior = args.choice.prior()?;
     let desired = read_gray(&args.desired).map_err(|e| anyhow::anyhow!("desired image {e}"))?;
     let (mut source, video_fps) = Source::open(&args.frames, &args.desired)?;
     let fps = args.fps.or(video_fps).unwrap_or(30.0);
@@ -136,8 +119,12 @@ pub fn run(args: &ProcessArgs) -> anyhow::Result<()> {
     // before any warning about the desired image.
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out/process"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let (mut chain, taught) = Pipeline::teach(&desired, model, pipeline::Params::default())
-        .map_err(|e| anyhow::anyhow!("{}: {e}", args.desired.display()))?;
+    let (mut chain, taught) = Pipeline::teach(&desired, &prior, args.choice.points(), pipeline::Params::default())
+        .map_err(|e| {
+            let hint = super::choice::how_to_choose(&e, false);
+            anyhow::anyhow!("{}: {e}{hint}", args.desired.display())
+        })?;
+    eprintln!("avs: {}: taught {}", args.desired.display(), taught.model.describe());
     if let Some(why) = &taught.vanishing_error {
         eprintln!(
             "avs: {}: no vanishing reference ({why}); frames will have no R_bar",

@@ -269,7 +269,7 @@ fn teach(
     let desired = crate::sim::render(world, camera, &world.desired_from_world, params, index);
     let mut stages = pipeline::Params::default();
     stages.signals.servo_point = spec.servo_point;
-    Pipeline::teach(&desired, spec.scenario.target_model(), stages)
+    Pipeline::teach(&desired, &spec.scenario.target_prior(), None, stages)
         .map(|(pipeline, _)| pipeline)
         .map_err(|e| RunError::Teach(spec.scenario.name.clone(), e.to_string()))
 }

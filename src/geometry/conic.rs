@@ -79,6 +79,18 @@ pub fn square_centers_from_conics(conics: &[Mat3; 4], iterations: usize) -> Opti
     Some(points)
 }
 
+/// Centre and second moments of the uniform ellipse bounded by the point conic `conic`
+/// (any scale or sign); `None` unless it is a real ellipse.
+pub fn ellipse_from_conic(conic: &Mat3) -> Option<(PixelPoint, nalgebra::Matrix2<f64>)> {
+    let a = conic.fixed_view::<2, 2>(0, 0).into_owned();
+    let b = nalgebra::Vector2::new(conic[(0, 2)], conic[(1, 2)]);
+    let a_inv = a.try_inverse()?;
+    let x0 = -a_inv * b;
+    let kappa = b.dot(&(a_inv * b)) - conic[(2, 2)];
+    let cov = a_inv * (kappa / 4.0);
+    (cov.determinant() > 0.0 && cov[(0, 0)] > 0.0).then(|| (PixelPoint::new(x0[0], x0[1]), cov))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

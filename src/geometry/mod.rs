@@ -9,6 +9,7 @@
 //! * **Poses** are named `b_from_a`: `point_in_b = b_from_a * point_in_a`.
 //!   The paper's `(R, x_f)` of (2), `m_bar = R m_bar* + x_f`, is `camera_from_desired`.
 
+pub mod circles;
 pub mod conditioning;
 pub mod conic;
 pub mod decompose;

@@ -18,8 +18,8 @@ pub mod record;
 
 use crate::geometry::PixelPoint;
 use crate::signals::{self, Signals};
-use crate::target::{self, Observation, TargetError, TargetModel, Tracker};
-use crate::vanishing::{self, Estimator, FrameResult, Reference};
+use crate::target::{self, Observation, TargetError, TargetModel, TargetPrior, Tracker};
+use crate::vanishing::{self, Estimator, FrameResult, Reference, TargetPlane};
 use image::GrayImage;
 use std::time::Instant;
 
@@ -68,9 +68,6 @@ pub enum TeachError {
     /// The target is not in the desired image.
     #[error("desired image: {0}")]
     Target(#[from] TargetError),
-    /// The target was seen but not all four points.
-    #[error("desired image: only {0} of the 4 target points measured")]
-    Partial(usize),
 }
 
 /// What the desired image gave.
@@ -78,6 +75,8 @@ pub enum TeachError {
 pub struct Taught {
     /// `p_1*..p_4*`, labelled.
     pub points: [PixelPoint; 4],
+    /// The target as taught (kind, dots or marker, plane line).
+    pub model: TargetModel,
     /// Why the vanishing reference is missing (then no frame gets `R_bar`).
     pub vanishing_error: Option<String>,
 }
@@ -99,7 +98,6 @@ pub struct FrameOutput {
 #[derive(Clone)]
 pub struct Pipeline {
     params: Params,
-    model: TargetModel,
     size: (u32, u32),
     desired: [PixelPoint; 4],
     tracker: Tracker,
@@ -116,16 +114,23 @@ fn ms(t: Instant) -> f64 {
 }
 
 impl Pipeline {
-    /// Teach the desired view: find and label the target, and the reference line families.
-    /// Fails only if the target is not fully seen; missing line families leave the chain
-    /// without `R_bar` (every frame then says `no-rotation`).
-    pub fn teach(desired: &GrayImage, model: TargetModel, params: Params) -> Result<(Pipeline, Taught), TeachError> {
-        let mut teacher = Tracker::new(model, params.target, None);
-        let observation = teacher.process(desired)?;
-        let points = observation
-            .all_measured()
-            .ok_or(TeachError::Partial(observation.measured_count()))?;
-        let (estimator, vanishing_error) = match Reference::from_image(desired, Some(points), &params.vanishing) {
+    /// Teach the desired view: find and label the target from what `prior` says of it
+    /// (`points`: rough pixel positions of `O_1..O_4` that pick it), and the reference line
+    /// families. Fails only if the target is not found; missing line families leave the
+    /// chain without `R_bar` (every frame then says `no-rotation`).
+    pub fn teach(
+        desired: &GrayImage,
+        prior: &TargetPrior,
+        points: Option<&[PixelPoint; 4]>,
+        params: Params,
+    ) -> Result<(Pipeline, Taught), TeachError> {
+        let model = target::teach(desired, prior, points, &params.target)?;
+        let points = model.points;
+        let plane = TargetPlane {
+            points,
+            vanishing_line: model.vanishing_line,
+        };
+        let (estimator, vanishing_error) = match Reference::from_image(desired, Some(plane), &params.vanishing) {
             Ok(reference) if reference.families.len() >= 2 => {
                 (Some(Estimator::new(reference, params.vanishing.clone())), None)
             }
@@ -139,9 +144,8 @@ impl Pipeline {
             Err(e) => (None, Some(e.to_string())),
         };
         let pipeline = Pipeline {
-            tracker: Tracker::new(model, params.target, Some(points)),
+            tracker: Tracker::new(model.clone(), params.target),
             params,
-            model,
             size: (desired.width(), desired.height()),
             desired: points,
             estimator,
@@ -153,6 +157,7 @@ impl Pipeline {
             pipeline,
             Taught {
                 points,
+                model,
                 vanishing_error,
             },
         ))
@@ -173,9 +178,9 @@ impl Pipeline {
         self.estimator.as_ref().map(|e| e.reference())
     }
 
-    /// The target model.
-    pub fn model(&self) -> TargetModel {
-        self.model
+    /// The target as taught from the desired image.
+    pub fn model(&self) -> &TargetModel {
+        self.tracker.model()
     }
 
     /// Forget every track (the next frame is detected from scratch).

@@ -31,6 +31,9 @@ pub enum ScenarioError {
     /// Neither a built-in name nor a readable file.
     #[error("scenario '{0}': not a built-in scenario ({1}) and not a readable file")]
     NotFound(String, String),
+    /// A target description that is no readable file.
+    #[error("target '{0}': not auto, disks or marker, and not a readable file")]
+    TargetNotFound(String),
     /// The file could not be read.
     #[error("{path}: {source}")]
     Io {
@@ -345,6 +348,78 @@ impl Default for InitialSection {
     }
 }
 
+impl TargetSection {
+    /// Check the values of `[target]` (`origin` names the file in messages).
+    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let range = |key: &str, value: f64, ok: bool, expected: &str| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(ScenarioError::Range {
+                    origin: origin.to_string(),
+                    key: key.to_string(),
+                    value: value.to_string(),
+                    expected: expected.to_string(),
+                })
+            }
+        };
+        range(
+            "target.side_m",
+            self.side_m,
+            self.side_m > 0.01 && self.side_m <= 1.0,
+            "must be in (0.01, 1] metres",
+        )?;
+        range(
+            "target.radius_m",
+            self.radius_m,
+            self.radius_m > 0.0 && self.radius_m * 6.0 <= self.side_m,
+            "must be positive and at most side_m / 6",
+        )
+    }
+
+    /// What the stage is told: this design, never the camera.
+    pub fn prior(&self) -> crate::target::TargetPrior {
+        use crate::target::{DiskLayout, DiskPrior, MarkerPrior, TargetPrior};
+        match self.kind {
+            TargetKindName::Disks => TargetPrior::Disks(DiskPrior {
+                polarity: Some(self.polarity),
+                marked: Some(self.mark),
+                layout: Some(DiskLayout::square(self.radius_m / self.side_m)),
+            }),
+            TargetKindName::Marker => TargetPrior::Marker(MarkerPrior {
+                dictionary: Some(self.dictionary),
+                id: Some(self.marker_id),
+            }),
+        }
+    }
+}
+
+/// A target description file: a `[target]` table with the scenario's keys, checked as
+/// strictly.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct TargetFile {
+    target: TargetSection,
+}
+
+/// The prior described by a TOML file holding a `[target]` table.
+pub fn target_file(path: &Path) -> Result<crate::target::TargetPrior, ScenarioError> {
+    let origin = path.display().to_string();
+    if !path.is_file() {
+        return Err(ScenarioError::TargetNotFound(origin));
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: origin.clone(),
+        source,
+    })?;
+    let file: TargetFile = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
+        origin: origin.clone(),
+        message: toml_message(&text, &e),
+    })?;
+    file.target.validate(&origin)?;
+    Ok(file.target.prior())
+}
+
 impl Default for TargetSection {
     fn default() -> Self {
         Self {
@@ -587,19 +662,7 @@ impl Scenario {
             rv.norm() <= 180.0,
             "rotation angle must be at most 180 degrees",
         )?;
-        let t = &self.target;
-        range(
-            "target.side_m",
-            t.side_m,
-            t.side_m > 0.01 && t.side_m <= 1.0,
-            "must be in (0.01, 1] metres",
-        )?;
-        range(
-            "target.radius_m",
-            t.radius_m,
-            t.radius_m > 0.0 && t.radius_m * 6.0 <= t.side_m,
-            "must be positive and at most side_m / 6",
-        )?;
+        self.target.validate(origin)?;
         range(
             "world.variation",
             self.world.variation,
@@ -766,7 +829,7 @@ impl Scenario {
             Vec3::new(0.0, 0.0, -d.distance_m),
         );
         let camera_from_world = camera_from_desired * world_from_desired.inverse();
-        let half = t.side_m / 2.0;
+        let half = self.target.side_m / 2.0;
         for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)]
             .iter()
             .enumerate()
@@ -818,19 +881,8 @@ impl Scenario {
     }
 
     /// What the pipeline is told about the target: its design, never the camera.
-    pub fn target_model(&self) -> crate::target::TargetModel {
-        let t = &self.target;
-        match t.kind {
-            TargetKindName::Disks => crate::target::TargetModel::Disks {
-                radius_over_side: t.radius_m / t.side_m,
-                polarity: t.polarity,
-                marked: t.mark,
-            },
-            TargetKindName::Marker => crate::target::TargetModel::Marker {
-                dictionary: t.dictionary,
-                id: t.marker_id,
-            },
-        }
+    pub fn target_prior(&self) -> crate::target::TargetPrior {
+        self.target.prior()
     }
 
     /// The world of this scenario (the simulator's side).

@@ -1,27 +1,31 @@
-//! Detection from scratch: find the target in a whole frame with no prior.
+//! Detection from scratch in a frame after the desired one: find the taught target
+//! ([`TargetModel`]) with no other prior.
 //!
-//! Disks: every outer boundary of the thresholded frame whose area matches the ellipse
-//! of its own second moments is a candidate. Two candidates can be neighbours on the
-//! target if each lies, in the other's ellipse metric, about as far as the model says:
-//! in the local affine frame of disk `i`, `d^T Sigma_i^-1 d = (2 s / r)^2` for a neighbour
-//! along a side (`s` side, `r` radius), twice that across the diagonal. Cliques of four
-//! are ordered around their centroid, and the homography `H` of the model square onto
-//! them predicts every disk's image conic `H^-T C_k H^-1`; a quadruple is the target when
-//! all four measured ellipses agree with those predictions in size and shape. The best
-//! few are measured from their gray levels ([`super::moments`]) and scored again.
+//! Dots: every outer boundary of the thresholded frame whose area matches the ellipse of
+//! its own second moments is a blob. Two blobs can be two of the dots if each lies, in
+//! the other's ellipse metric, about as far as some two dots did in the desired image
+//! (that distance is affine-invariant, so it changes only with perspective). Cliques of
+//! four are ordered around their centroid; for each cyclic labelling, the homography `G`
+//! of the desired points onto them predicts every dot's image conic `G^-T C*_k G^-1`, and
+//! a quadruple is the target when all four measured ellipses agree with those
+//! predictions in size and shape. The best few are measured from their gray levels
+//! ([`super::moments`]) and scored again. Labels: the mark if the target has one, else the
+//! labelling that fits best, else (a symmetric layout) the least rotation from the
+//! reference. A marker is found by its dictionary and id.
 
 use super::moments::{fit_disk, DiskFit};
 use super::{
-    canonical_reference, least_rotation_shift, marker, Params, PointQuality, Polarity, TargetError, TargetModel,
-    MARK_FRACTION, MARK_RADIUS_RATIO, MODEL_CORNERS,
+    least_rotation_shift, marker, DiskLayout, ModelKind, Params, PointQuality, Polarity,
+    TargetError, TargetModel, MARK_FRACTION, MARK_RADIUS_RATIO,
 };
 use crate::bridge::blobs::{self, Outline, ThresholdParams};
 use crate::edge::bilinear;
-use crate::geometry::conic::{image_conic, square_centers_from_conics};
-use crate::geometry::homography::{apply, square_to_quad};
-use crate::geometry::{Mat3, PixelPoint};
+use crate::geometry::conic::{circle_center_from_conic, ellipse_from_conic};
+use crate::geometry::homography::square_to_quad;
+use crate::geometry::{Mat3, PixelPoint, Vec3};
+use crate::target::moments::ellipse_conic;
 use image::GrayImage;
-use nalgebra::Matrix2;
+use nalgebra::{Matrix2, Vector3};
 
 /// A target found in a frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -36,9 +40,9 @@ pub struct Detection {
     pub candidates: usize,
 }
 
-/// Find the target in `image`. `reference` holds labelled points the labels must rotate
-/// least from (the desired image, or the last tracked frame); without one the canonical
-/// labelling is used. A mark or a marker id labels regardless of the reference.
+/// Find the taught target in `image`. `reference` holds labelled points the labels of a
+/// symmetric target rotate least from (the last tracked frame); without one, the desired
+/// image's points. A mark or a marker id labels regardless of the reference.
 pub fn detect(
     image: &GrayImage,
     model: &TargetModel,
@@ -51,26 +55,27 @@ pub fn detect(
             height: image.height(),
         });
     }
-    match *model {
-        TargetModel::Disks {
-            radius_over_side,
-            polarity,
-            marked,
-        } => detect_disks(image, radius_over_side, polarity, marked, params, reference),
-        TargetModel::Marker { dictionary, id } => marker::detect_marker(image, dictionary, id),
+    match &model.kind {
+        ModelKind::Disks { polarity, fits, marked } => {
+            detect_disks(image, model, fits, *polarity, *marked, params, reference.unwrap_or(&model.points))
+        }
+        ModelKind::Marker { dictionary, id, .. } => marker::detect_marker(image, *dictionary, *id),
     }
 }
 
-/// A candidate disk image.
+/// A blob of the thresholded frame that may be a dot.
 #[derive(Debug, Clone, Copy)]
-struct Candidate {
-    center: PixelPoint,
-    covariance: Matrix2<f64>,
-    inverse: Matrix2<f64>,
-    area: f64,
+pub(crate) struct Blob {
+    pub center: PixelPoint,
+    pub covariance: Matrix2<f64>,
+    pub inverse: Matrix2<f64>,
+    pub area: f64,
+    /// The boundary conic of its moment ellipse.
+    pub conic: Mat3,
 }
 
-fn candidates(image: &GrayImage, polarity: Polarity, params: &Params) -> Result<Vec<Candidate>, TargetError> {
+/// Every blob of `polarity` in `image` that can be a dot.
+pub(crate) fn blobs(image: &GrayImage, polarity: Polarity, params: &Params) -> Result<Vec<Blob>, TargetError> {
     let block = ((image.width() as f64 * params.threshold_window_frac).round() as i32).max(15) | 1;
     let r = params.min_radius_px;
     let min_area = 0.5 * std::f64::consts::PI * r * r;
@@ -84,10 +89,10 @@ fn candidates(image: &GrayImage, polarity: Polarity, params: &Params) -> Result<
         min_area,
     )?;
     let (w, h) = (image.width() as i32, image.height() as i32);
-    Ok(found.into_iter().filter_map(|o| candidate(&o, w, h, r)).collect())
+    Ok(found.into_iter().filter_map(|o| blob(&o, w, h, r)).collect())
 }
 
-fn candidate(o: &Outline, w: i32, h: i32, min_radius: f64) -> Option<Candidate> {
+fn blob(o: &Outline, w: i32, h: i32, min_radius: f64) -> Option<Blob> {
     if o.bbox.0 <= 0 || o.bbox.1 <= 0 || o.bbox.2 >= w - 1 || o.bbox.3 >= h - 1 {
         return None;
     }
@@ -103,48 +108,37 @@ fn candidate(o: &Outline, w: i32, h: i32, min_radius: f64) -> Option<Candidate> 
     if !(0.82..=1.18).contains(&fill) || minor + 0.5 < min_radius * 0.5 || major > 4.5 * minor {
         return None;
     }
-    Some(Candidate {
+    Some(Blob {
         center: o.centroid,
         covariance: o.covariance,
         inverse: o.covariance.try_inverse()?,
         area: o.area,
+        conic: ellipse_conic(o.centroid, &o.covariance)?,
     })
 }
 
 /// Mahalanobis distance of `b` from `a` in `a`'s ellipse metric.
-fn metric_distance(a: &Candidate, b: &Candidate) -> f64 {
+fn metric_distance(a: &Blob, b: &Blob) -> f64 {
     let d = nalgebra::Vector2::new(b.center.u - a.center.u, b.center.v - a.center.v);
     (d.transpose() * a.inverse * d)[0].sqrt()
 }
 
-/// Centre and second moments of the ellipse bounded by `conic`.
-pub(crate) fn conic_ellipse(conic: &Mat3) -> Option<(PixelPoint, Matrix2<f64>)> {
-    let a = conic.fixed_view::<2, 2>(0, 0).into_owned();
-    let b = nalgebra::Vector2::new(conic[(0, 2)], conic[(1, 2)]);
-    let a_inv = a.try_inverse()?;
-    let x0 = -a_inv * b;
-    let kappa = b.dot(&(a_inv * b)) - conic[(2, 2)];
-    let cov = a_inv * (kappa / 4.0);
-    (cov.determinant() > 0.0 && cov[(0, 0)] > 0.0).then(|| (PixelPoint::new(x0[0], x0[1]), cov))
-}
-
-/// How far four measured ellipses (ordered as the model's corners) are from the images of
-/// the model's disks under the homography through their centres. `None` if inconsistent
-/// beyond the tolerances. Returns the score and the homography.
-fn consistency(
-    centers: &[PixelPoint; 4],
+/// How far four measured ellipses (in label order) are from the `predicted` ones: `None`
+/// if inconsistent beyond the tolerances, else a score (lower is better). `log_scale_range`
+/// bounds the mean log size ratio (measured over predicted, a fourth of the log of the
+/// determinant ratio), `max_residual` each ellipse's deviation from that mean, `max_shape`
+/// each one's shape mismatch.
+fn conic_consistency(
+    predicted: &[Matrix2<f64>; 4],
     covariances: &[Matrix2<f64>; 4],
-    radius: f64,
     log_scale_range: (f64, f64),
     max_residual: f64,
     max_shape: f64,
-) -> Option<(f64, Mat3)> {
-    let h = square_to_quad(centers)?;
+) -> Option<f64> {
     let mut logs = [0.0; 4];
     let mut shape = 0.0;
     for k in 0..4 {
-        let (_, predicted) = conic_ellipse(&image_conic(&h, MODEL_CORNERS[k], radius)?)?;
-        let m = predicted.try_inverse()? * covariances[k];
+        let m = predicted[k].try_inverse()? * covariances[k];
         let det = m.determinant();
         if !(det > 0.0) {
             return None;
@@ -167,12 +161,59 @@ fn consistency(
         }
         resid += (l - mean).powi(2);
     }
-    Some((resid + shape, h))
+    Some(resid + shape)
 }
+
+/// [`conic_consistency`] against a known layout: the dots' conics under the homography of
+/// the layout's centres onto `centers`. Returns the score and that homography.
+pub(crate) fn layout_consistency(
+    centers: &[PixelPoint; 4],
+    covariances: &[Matrix2<f64>; 4],
+    layout: &DiskLayout,
+    log_scale_range: (f64, f64),
+    max_residual: f64,
+    max_shape: f64,
+) -> Option<(f64, Mat3)> {
+    let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
+    let h = square_to_quad(centers)? * square_to_quad(&plate)?.try_inverse()?;
+    let mut predicted = [Matrix2::zeros(); 4];
+    for k in 0..4 {
+        predicted[k] = ellipse_from_conic(&crate::geometry::conic::image_conic(&h, layout.corners[k], layout.radius)?)?.1;
+    }
+    conic_consistency(&predicted, covariances, log_scale_range, max_residual, max_shape).map(|s| (s, h))
+}
+
+/// [`conic_consistency`] against the taught dots: their desired-image conics carried by
+/// the homography of the desired points onto `centers` (in label order).
+fn model_consistency(
+    model: &TargetModel,
+    desired: &[DiskFit; 4],
+    centers: &[PixelPoint; 4],
+    covariances: &[Matrix2<f64>; 4],
+    tolerances: ((f64, f64), f64, f64),
+) -> Option<f64> {
+    let g_inv = model.homography_to(centers)?.try_inverse()?;
+    let mut predicted = [Matrix2::zeros(); 4];
+    for k in 0..4 {
+        let c = g_inv.transpose() * desired[k].conic()? * g_inv;
+        predicted[k] = ellipse_from_conic(&c)?.1;
+    }
+    conic_consistency(&predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
+}
+
+/// Outline moments run through boundary pixel centres: a little small.
+const OUTLINE_TOLERANCES: ((f64, f64), f64, f64) = ((-0.9, 0.3), 0.3, 0.08);
+/// Gray-level fits.
+const FIT_TOLERANCES: ((f64, f64), f64, f64) = ((-0.4, 0.6), 0.12, 0.04);
+/// Labellings whose score is within this factor of the best one's (plus
+/// [`SCORE_FLOOR`]) are equally good: the layout is symmetric for them.
+const EQUAL_SCORE_FACTOR: f64 = 2.0;
+/// Scores below this are measurement noise.
+const SCORE_FLOOR: f64 = 2e-3;
 
 /// Order four points around their centroid (increasing image angle: clockwise on
 /// screen, the model's order as seen from the front); `None` unless strictly convex.
-fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option<[usize; 4]> {
+pub(crate) fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option<[usize; 4]> {
     let (mu, mv) = points
         .iter()
         .fold((0.0, 0.0), |a, &i| (a.0 + centers[i].u / 4.0, a.1 + centers[i].v / 4.0));
@@ -191,20 +232,39 @@ fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option<[usize; 4]
     Some(idx)
 }
 
+/// The range of metric distances (each dot from another in its ellipse metric) that two
+/// blobs may be apart: the desired image's, widened for perspective.
+fn metric_range(desired: &[DiskFit; 4]) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for a in desired {
+        let inv = a.covariance.try_inverse()?;
+        for b in desired {
+            let d = nalgebra::Vector2::new(b.center.u - a.center.u, b.center.v - a.center.v);
+            let m = (d.transpose() * inv * d)[0].sqrt();
+            if m > 0.0 {
+                lo = lo.min(m);
+                hi = hi.max(m);
+            }
+        }
+    }
+    (lo.is_finite() && hi > 0.0).then_some((0.35 * lo, 2.2 * hi))
+}
+
 fn detect_disks(
     image: &GrayImage,
-    radius: f64,
+    model: &TargetModel,
+    desired: &[DiskFit; 4],
     polarity: Polarity,
     marked: bool,
     params: &Params,
-    reference: Option<&[PixelPoint; 4]>,
+    reference: &[PixelPoint; 4],
 ) -> Result<Detection, TargetError> {
-    let cands = candidates(image, polarity, params)?;
+    let cands = blobs(image, polarity, params)?;
     let n = cands.len();
     let not_found = TargetError::NotFound { candidates: n };
-    // Neighbour test in each other's ellipse metric (see the module doc).
-    let side_metric = 2.0 / radius;
-    let (lo, hi) = (0.35 * side_metric, 2.2 * std::f64::consts::SQRT_2 * side_metric);
+    let Some((lo, hi)) = metric_range(desired) else {
+        return Err(not_found);
+    };
     let mut adjacent = vec![false; n * n];
     for i in 0..n {
         for j in i + 1..n {
@@ -243,11 +303,17 @@ fn detect_disks(
                     let Some(order) = order_convex([i, j, k, l], &centers) else {
                         continue;
                     };
-                    let c = order.map(|q| cands[q].center);
-                    let s = order.map(|q| cands[q].covariance);
-                    // Outline moments run through boundary pixel centres: a little small.
-                    if let Some((score, _)) = consistency(&c, &s, radius, (-0.9, 0.3), 0.3, 0.08) {
-                        scored.push((score, order));
+                    // The best of the four cyclic labellings.
+                    let best = (0..4)
+                        .filter_map(|s| {
+                            let o = [0, 1, 2, 3].map(|k| order[(k + s) % 4]);
+                            let c = o.map(|q| cands[q].center);
+                            let v = o.map(|q| cands[q].covariance);
+                            model_consistency(model, desired, &c, &v, OUTLINE_TOLERANCES)
+                        })
+                        .fold(f64::INFINITY, f64::min);
+                    if best.is_finite() {
+                        scored.push((best, order));
                     }
                 }
             }
@@ -258,25 +324,48 @@ fn detect_disks(
         let Some(fits) = measure(image, order.map(|q| cands[q]), polarity, params) else {
             continue;
         };
-        let c = fits.map(|f| f.center);
-        let s = fits.map(|f| f.covariance);
-        let Some((_, h)) = consistency(&c, &s, radius, (-0.4, 0.6), 0.12, 0.04) else {
+        let scores: Vec<(usize, f64)> = (0..4)
+            .filter_map(|s| {
+                let f = [0, 1, 2, 3].map(|k| fits[(k + s) % 4]);
+                model_consistency(model, desired, &f.map(|f| f.center), &f.map(|f| f.covariance), FIT_TOLERANCES)
+                    .map(|score| (s, score))
+            })
+            .collect();
+        let Some(best) = scores.iter().map(|s| s.1).reduce(f64::min) else {
             continue;
         };
-        // `order` starts anywhere on the square: choose the labels.
-        let shift = if marked {
-            match mark_position(image, &h, &fits, radius, polarity) {
-                Some(k) => k,
-                None => match reference {
-                    Some(r) => least_rotation_shift(&c, r),
-                    None => return Err(TargetError::Ambiguous("the mark is not visible")),
-                },
-            }
+        let equal: Vec<usize> = scores
+            .iter()
+            .filter(|(_, score)| *score <= EQUAL_SCORE_FACTOR * best + SCORE_FLOOR)
+            .map(|(s, _)| *s)
+            .collect();
+        let c = fits.map(|f| f.center);
+        let mark = if marked {
+            model
+                .vanishing_line_for(&c)
+                .and_then(|l| mark_position(image, &l, &fits, polarity))
         } else {
-            least_rotation_shift(&c, reference.unwrap_or(&canonical_reference()))
+            None
+        };
+        let shift = match mark {
+            Some(k) => k,
+            None if equal.len() == 1 => equal[0],
+            None => {
+                // Symmetric for these labellings: the one of least rotation from the reference.
+                let s = least_rotation_shift(&c, reference);
+                if equal.contains(&s) {
+                    s
+                } else {
+                    equal[0]
+                }
+            }
         };
         let fits = [0, 1, 2, 3].map(|k| fits[(k + shift) % 4]);
-        let points = corrected_centers(&fits, params.center_correction_iterations);
+        let points = corrected_centers(
+            &fits,
+            |p| model.vanishing_line_for(p),
+            params.center_correction_iterations,
+        );
         return Ok(Detection {
             points,
             disks: Some(fits),
@@ -290,8 +379,8 @@ fn detect_disks(
     Err(not_found)
 }
 
-/// Gray-level measurement of four candidates.
-fn measure(image: &GrayImage, cands: [Candidate; 4], polarity: Polarity, params: &Params) -> Option<[DiskFit; 4]> {
+/// Gray-level measurement of four blobs.
+pub(crate) fn measure(image: &GrayImage, cands: [Blob; 4], polarity: Polarity, params: &Params) -> Option<[DiskFit; 4]> {
     let mut out = [None; 4];
     for (o, c) in out.iter_mut().zip(cands) {
         *o = Some(fit_disk(image, c.center, &c.covariance, polarity, &params.fit).ok()?);
@@ -299,56 +388,96 @@ fn measure(image: &GrayImage, cands: [Candidate; 4], polarity: Polarity, params:
     Some(out.map(|f| f.expect("all four measured")))
 }
 
-/// Projected disk centres from the four measured ellipses (labelled): the poles of the
-/// square's vanishing line ([`square_centers_from_conics`]); the ellipse centres if that
-/// is degenerate.
-pub(crate) fn corrected_centers(fits: &[DiskFit; 4], iterations: usize) -> [PixelPoint; 4] {
+/// Projected dot centres from the four measured ellipses (labelled): start from the
+/// ellipse centres, move each to the pole `C^-1 l` of the plane's vanishing line
+/// `l = line_at(points)`, repeat (the line depends on the points unless it is fixed).
+/// The ellipse centres if that is degenerate or moves a point by more than half a radius.
+pub(crate) fn corrected_centers(
+    fits: &[DiskFit; 4],
+    line_at: impl Fn(&[PixelPoint; 4]) -> Option<Vec3>,
+    iterations: usize,
+) -> [PixelPoint; 4] {
+    let centers = fits.map(|f| f.center);
     let conics = fits.map(|f| f.conic());
-    if conics.iter().all(|c| c.is_some()) {
-        let conics = conics.map(|c| c.expect("checked"));
-        if let Some(p) = square_centers_from_conics(&conics, iterations) {
-            let max_shift = p
-                .iter()
-                .zip(fits)
-                .map(|(p, f)| (p.u - f.center.u).hypot(p.v - f.center.v))
-                .fold(0.0, f64::max);
-            // The correction is a fraction of the radius; anything else is a degenerate fit.
-            let radius = fits
-                .iter()
-                .map(|f| f.covariance.trace().sqrt())
-                .fold(f64::INFINITY, f64::min);
-            if max_shift < 0.5 * radius {
-                return p;
+    let mut points = centers;
+    for _ in 0..iterations {
+        let Some(l) = line_at(&points) else {
+            return centers;
+        };
+        let mut next = points;
+        for k in 0..4 {
+            match conics[k].as_ref().and_then(|c| circle_center_from_conic(c, &l)) {
+                Some(p) => next[k] = p,
+                None => return centers,
             }
         }
+        points = next;
     }
-    fits.map(|f| f.center)
+    // The correction is a fraction of the radius; anything else is a degenerate fit.
+    let radius = fits
+        .iter()
+        .map(|f| f.covariance.trace().sqrt())
+        .fold(f64::INFINITY, f64::min);
+    let max_shift = points
+        .iter()
+        .zip(&centers)
+        .map(|(p, c)| (p.u - c.u).hypot(p.v - c.v))
+        .fold(0.0, f64::max);
+    if max_shift < 0.5 * radius {
+        points
+    } else {
+        centers
+    }
 }
 
-/// Which side carries the mark: `k` such that the mark lies 35% of the way from the
-/// point at position `k` to the one at `k + 1`. `None` unless exactly one side has it.
-fn mark_position(image: &GrayImage, h: &Mat3, fits: &[DiskFit; 4], radius: f64, polarity: Polarity) -> Option<usize> {
+/// The image of the plane point a fraction `t` of the way from the plane point imaged at
+/// `a` to the one imaged at `b`, given the plane's vanishing line `l` (oriented so that
+/// `l . a > 0`): ratios along a line hold in the affine view where `l` is at infinity.
+pub(crate) fn along(a: PixelPoint, b: PixelPoint, t: f64, l: &Vec3) -> Option<PixelPoint> {
+    let (ha, hb) = (a.to_homogeneous(), b.to_homogeneous());
+    let (wa, wb) = (l.dot(&ha), l.dot(&hb));
+    if !(wa * wb > 0.0) {
+        return None;
+    }
+    // Affine coordinates x / (l . x); interpolate there and map back.
+    let p: Vector3<f64> = ha / wa * (1.0 - t) + hb / wb * t;
+    // p is a point with l . p = 1 on the plane's affine chart: its pixel is p itself.
+    (p[2].abs() > 1e-12).then(|| PixelPoint::new(p[0] / p[2], p[1] / p[2]))
+}
+
+/// Which side carries the `avs target` mark: `k` such that the mark lies 35% of the way
+/// from the dot at position `k` to the one at `k + 1` (on the plate). `None` unless
+/// exactly one side has it. `l` is the plate's vanishing line.
+pub(crate) fn mark_position(image: &GrayImage, l: &Vec3, fits: &[DiskFit; 4], polarity: Polarity) -> Option<usize> {
     // `DiskFit::contrast` is `B - F` times this sign.
     let sign = match polarity {
         Polarity::Dark => 1.0,
         Polarity::Light => -1.0,
     };
-    let mr = MARK_RADIUS_RATIO * radius;
+    let l = if l.dot(&fits[0].center.to_homogeneous()) < 0.0 { -l } else { *l };
     let mut ink = [0.0; 4];
     for k in 0..4 {
-        let (a, b) = (MODEL_CORNERS[k], MODEL_CORNERS[(k + 1) % 4]);
-        let m = (a.0 + MARK_FRACTION * (b.0 - a.0), a.1 + MARK_FRACTION * (b.1 - a.1));
-        // Background and disk levels interpolated between the two disks.
+        let (a, b) = (&fits[k], &fits[(k + 1) % 4]);
         let t = MARK_FRACTION;
-        let bg = (1.0 - t) * fits[k].background + t * fits[(k + 1) % 4].background;
-        let step = (1.0 - t) * fits[k].contrast + t * fits[(k + 1) % 4].contrast;
-        let offsets = [(0.0, 0.0), (0.35, 0.0), (-0.35, 0.0), (0.0, 0.35), (0.0, -0.35)];
+        let m = along(a.center, b.center, t, &l)?;
+        // Background and disk levels interpolated between the two disks.
+        let bg = (1.0 - t) * a.background + t * b.background;
+        let step = (1.0 - t) * a.contrast + t * b.contrast;
+        // Samples inside the mark: its centre and four points 0.35 of its radius out,
+        // along the axes of the dots' ellipses there (the local affine view of the plate).
+        let sigma = a.covariance * (1.0 - t) + b.covariance * t;
+        let axes = crate::geometry::symmetric_eigen(sigma)?;
         let mut sum = 0.0;
-        for (dx, dy) in offsets {
-            let p = apply(h, (m.0 + dx * mr, m.1 + dy * mr))?;
-            sum += bilinear(image, p)?;
+        let mut count = 0.0;
+        for (i, s) in [(0usize, 0.0), (0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0)] {
+            // Semi-axis of the dot's ellipse along eigenvector i: 2 sqrt(lambda_i).
+            let half = 2.0 * axes.eigenvalues[i].max(0.0).sqrt();
+            let r = 0.35 * MARK_RADIUS_RATIO * half * s;
+            let e = axes.eigenvectors.column(i);
+            sum += bilinear(image, PixelPoint::new(m.u + r * e[0], m.v + r * e[1]))?;
+            count += 1.0;
         }
-        let level = sum / offsets.len() as f64;
+        let level = sum / count;
         // Ink fraction (B - I) / (B - F).
         ink[k] = (bg - level) / (sign * step);
     }
@@ -368,10 +497,25 @@ mod tests {
     fn conic_ellipse_inverts_ellipse_conic() {
         let c = PixelPoint::new(12.5, -3.0);
         let cov = Matrix2::new(9.0, 2.0, 2.0, 4.0);
-        let conic = crate::target::moments::ellipse_conic(c, &cov).unwrap();
-        let (c2, cov2) = conic_ellipse(&(conic * -3.0)).unwrap();
+        let conic = ellipse_conic(c, &cov).unwrap();
+        let (c2, cov2) = ellipse_from_conic(&(conic * -3.0)).unwrap();
         assert!((c2.u - c.u).abs() < 1e-12 && (c2.v - c.v).abs() < 1e-12);
         assert!((cov2 - cov).norm() < 1e-12);
+    }
+
+    #[test]
+    fn along_keeps_plane_ratios_under_perspective() {
+        use crate::geometry::homography::apply;
+        let h = Mat3::new(700.0, 10.0, 300.0, -20.0, 650.0, 240.0, 0.4, -0.3, 1.0);
+        let l = h.try_inverse().unwrap().transpose() * Vec3::z();
+        let (a, b) = ((-0.2, 0.1), (0.3, -0.15));
+        let (pa, pb) = (apply(&h, a).unwrap(), apply(&h, b).unwrap());
+        let l = if l.dot(&pa.to_homogeneous()) < 0.0 { -l } else { l };
+        for t in [0.0, 0.35, 0.5, 1.0] {
+            let want = apply(&h, (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1))).unwrap();
+            let got = along(pa, pb, t, &l).unwrap();
+            assert!((got.u - want.u).abs() < 1e-9 && (got.v - want.v).abs() < 1e-9, "{t}: {got:?} {want:?}");
+        }
     }
 
     #[test]

@@ -18,58 +18,204 @@
 pub mod detect;
 pub mod marker;
 pub mod moments;
+pub mod teach;
 pub mod track;
 
 pub use detect::{detect, Detection};
+pub use teach::teach;
 pub use track::Tracker;
 
 use crate::bridge::CvError;
-use crate::geometry::PixelPoint;
+use crate::geometry::conic::parallelogram_vanishing_line;
+use crate::geometry::homography::square_to_quad;
+use crate::geometry::{Mat3, PixelPoint, Vec3};
 
-/// Dark features on a light plate, or light features on a dark plate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polarity {
-    /// Dark features on a light plate.
-    Dark,
-    /// Light features on a dark plate.
-    Light,
+pub use crate::design::{MarkerDictionary, Polarity};
+
+/// What the stage is told before it sees the desired image: nothing ([`TargetPrior::Auto`],
+/// the default), or what the person who made the target knows of it. Never the camera.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum TargetPrior {
+    /// Whatever the desired image shows: a printed `avs target` design, a fiducial marker
+    /// of any predefined dictionary, or four equal dots on a plane.
+    #[default]
+    Auto,
+    /// Four disks (dots) of one radius on a plane.
+    Disks(DiskPrior),
+    /// A square fiducial marker.
+    Marker(MarkerPrior),
 }
 
-/// Marker dictionaries (OpenCV `aruco` names).
-#[derive(Debug, Clone, Copy, serde::Deserialize, serde::Serialize, PartialEq, Eq)]
-#[serde(rename_all = "snake_case")]
-pub enum MarkerDictionary {
-    /// AprilTag 36h11.
-    #[serde(rename = "apriltag_36h11")]
-    AprilTag36h11,
-    /// ArUco 4x4, 50 ids.
-    #[serde(rename = "aruco_4x4_50")]
-    Aruco4x4_50,
-    /// ArUco 6x6, 250 ids.
-    #[serde(rename = "aruco_6x6_250")]
-    Aruco6x6_250,
+/// What is known of a disk target; `None` fields are found from the desired image.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct DiskPrior {
+    /// Dark dots on a light plate, or light on dark; `None`: either.
+    pub polarity: Option<Polarity>,
+    /// Whether the `avs target` mark is printed; `None`: used if it is seen.
+    pub marked: Option<bool>,
+    /// Where the dots are on the plate and their radius; `None`: any convex quadrilateral.
+    pub layout: Option<DiskLayout>,
 }
 
-/// What the target looks like, in its own plane (side of the square = 1).
+/// The dots' centres `O_1..O_4` on the plate (any unit, `x` right, `y` down, clockwise as
+/// seen from the front) and their radius in the same unit.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TargetModel {
-    /// Four disks centred on the corners of the square.
+pub struct DiskLayout {
+    /// `O_1..O_4` in the plate's plane.
+    pub corners: [(f64, f64); 4],
+    /// Dot radius.
+    pub radius: f64,
+}
+
+impl DiskLayout {
+    /// The printed square: side 1, centred, dots of radius `radius_over_side`.
+    pub fn square(radius_over_side: f64) -> DiskLayout {
+        DiskLayout {
+            corners: MODEL_CORNERS,
+            radius: radius_over_side,
+        }
+    }
+
+    /// Whether the four centres form a parallelogram (opposite sides parallel), to a
+    /// relative tolerance of 1e-9 of the layout's size.
+    pub fn is_parallelogram(&self) -> bool {
+        let c = self.corners;
+        let size = c
+            .iter()
+            .map(|p| p.0.abs().max(p.1.abs()))
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        // A parallelogram's diagonals bisect each other.
+        let (mx, my) = ((c[0].0 + c[2].0) - (c[1].0 + c[3].0), (c[0].1 + c[2].1) - (c[1].1 + c[3].1));
+        mx.hypot(my) < 1e-9 * size
+    }
+}
+
+/// What is known of a marker; `None` fields are found from the desired image.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MarkerPrior {
+    /// The dictionary; `None`: every predefined one is tried.
+    pub dictionary: Option<MarkerDictionary>,
+    /// The marker's id; `None`: the one nearest the image centre.
+    pub id: Option<u32>,
+}
+
+impl TargetPrior {
+    /// The printed `avs target` disk design: dark marked dots, radius 0.1 of the side.
+    pub const PRINTED_DISKS: TargetPrior = TargetPrior::Disks(DiskPrior {
+        polarity: Some(Polarity::Dark),
+        marked: Some(true),
+        layout: Some(DiskLayout {
+            corners: MODEL_CORNERS,
+            radius: PRINTED_RADIUS_OVER_SIDE,
+        }),
+    });
+}
+
+/// The printed `avs target` disks' radius over the square's side.
+pub const PRINTED_RADIUS_OVER_SIDE: f64 = 0.1;
+
+/// What the desired image taught: the target as it looks there. Every later frame is
+/// detected and tracked against it, with no other prior: the plane maps the desired image
+/// to the current one by the homography `G` of the four points, and carries each dot's
+/// image conic exactly, `C = G^-T C* G^-1`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TargetModel {
+    /// `O_1..O_4` in the desired image, labelled (projected dot centres, marker corners).
+    pub points: [PixelPoint; 4],
+    /// The target plane's vanishing line in the desired image (pixels, unit), when known.
+    pub vanishing_line: Option<Vec3>,
+    /// Where `vanishing_line` comes from.
+    pub plane: PlaneLine,
+    /// Dots or marker.
+    pub kind: ModelKind,
+}
+
+/// How the target plane's vanishing line is known.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlaneLine {
+    /// The four points form a parallelogram (a square, a rectangle, a marker): the line
+    /// through the meets of opposite sides, exact in every frame.
+    Parallelogram,
+    /// From the layout's plate coordinates (the homography plate -> image).
+    Layout,
+    /// From the dots' ellipses alone (they are images of circles of one plane).
+    Circles,
+}
+
+/// The target's kind, with what later frames are matched against.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelKind {
+    /// Four dots.
     Disks {
-        /// Disk radius divided by the square's side.
-        radius_over_side: f64,
-        /// Disk/plate contrast.
+        /// Dark dots on a light plate, or light on dark.
         polarity: Polarity,
-        /// A dot of radius `0.4 r` on side `O_1 -> O_2`, 35% of the way from `O_1`.
+        /// The dots as measured in the desired image, in label order.
+        fits: [moments::DiskFit; 4],
+        /// Whether the `avs target` mark was seen (then it labels every detection).
         marked: bool,
     },
-    /// A square fiducial marker; its outer corners, in the dictionary's order, are `O_1..O_4`.
+    /// A square fiducial marker.
     Marker {
-        /// The dictionary.
+        /// Its dictionary.
         dictionary: MarkerDictionary,
-        /// The marker's id.
+        /// Its id.
         id: u32,
+        /// Cells per side, border included.
+        cells: usize,
     },
+}
+
+impl TargetModel {
+    /// `disks` or `marker`.
+    pub fn kind_name(&self) -> &'static str {
+        match self.kind {
+            ModelKind::Disks { .. } => "disks",
+            ModelKind::Marker { .. } => "marker",
+        }
+    }
+
+    /// One line for people: `4 light dots (marked)`, `marker apriltag_36h11 id 7`.
+    pub fn describe(&self) -> String {
+        match &self.kind {
+            ModelKind::Disks { polarity, marked, .. } => {
+                format!("4 {} dots{}", polarity_name(*polarity), if *marked { " (marked)" } else { "" })
+            }
+            ModelKind::Marker { dictionary, id, .. } => format!("marker {dictionary} id {id}"),
+        }
+    }
+
+    /// The homography `G` from the desired image to a frame whose labelled points are
+    /// `points` (exact for four points).
+    pub fn homography_to(&self, points: &[PixelPoint; 4]) -> Option<Mat3> {
+        let to = square_to_quad(points)?;
+        let from = square_to_quad(&self.points)?;
+        Some(to * from.try_inverse()?)
+    }
+
+    /// The target plane's vanishing line in a frame whose labelled points are `points`:
+    /// `G^-T l*` (for a parallelogram, straight from the four points: the same line).
+    pub fn vanishing_line_for(&self, points: &[PixelPoint; 4]) -> Option<Vec3> {
+        match self.plane {
+            PlaneLine::Parallelogram => parallelogram_vanishing_line(points),
+            PlaneLine::Layout | PlaneLine::Circles => {
+                let l = self.vanishing_line?;
+                let g = self.homography_to(points)?;
+                let m = g.try_inverse()?.transpose() * l;
+                let n = m.norm();
+                (n > 0.0 && n.is_finite()).then(|| m / n)
+            }
+        }
+    }
+}
+
+/// `dark` or `light`.
+pub fn polarity_name(p: Polarity) -> &'static str {
+    match p {
+        Polarity::Dark => "dark",
+        Polarity::Light => "light",
+    }
 }
 
 /// `O_1..O_4` in the target plane with side 1: `x` right, `y` down, centred.
@@ -177,9 +323,23 @@ pub enum TargetError {
         /// Candidates considered.
         candidates: usize,
     },
-    /// The target was found but its labels cannot be told apart (mark not visible).
-    #[error("target found but its labelling is ambiguous: {0}")]
-    Ambiguous(&'static str),
+    /// Nothing in the desired image looks like a target of the kinds allowed.
+    #[error("no target found: {0}")]
+    NothingFound(String),
+    /// The requested marker is not in view.
+    #[error("{wanted} not found ({seen})")]
+    MarkerNotFound {
+        /// What was looked for (`marker id 7 of apriltag_36h11`).
+        wanted: String,
+        /// What was seen instead (`seen: apriltag_36h11 ids 0, 3` or `no marker seen`).
+        seen: String,
+    },
+    /// Several candidates fit equally well; each is listed with its pixel positions.
+    #[error("{} candidates fit equally well: {}", .0.len(), describe_candidates(.0))]
+    Ambiguous(Vec<Candidate>),
+    /// Four points were given to pick the target, but they do not pick one.
+    #[error("the given points do not pick a target: {0}")]
+    BadPoints(String),
     /// Fewer than two points left to predict the others from.
     #[error("track lost: {measured} of 4 points measured")]
     TrackLost {
@@ -192,6 +352,25 @@ pub enum TargetError {
     /// OpenCV failed.
     #[error(transparent)]
     Cv(#[from] CvError),
+}
+
+/// One candidate target in an image, for messages: its kind and pixel positions.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Candidate {
+    /// `4 light dots`, `marker aruco_4x4_50 id 3`.
+    pub what: String,
+    /// Its four points, px.
+    pub points: [PixelPoint; 4],
+}
+
+fn describe_candidates(c: &[Candidate]) -> String {
+    c.iter()
+        .map(|c| {
+            let pts: Vec<String> = c.points.iter().map(|p| format!("({:.0}, {:.0})", p.u, p.v)).collect();
+            format!("{} at {}", c.what, pts.join(" "))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Parameters of the stage.

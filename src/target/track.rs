@@ -25,11 +25,10 @@ use super::detect::{detect, Detection};
 use super::marker::refine_corners;
 use super::moments::{fit_disk, DiskFit, FitError};
 use super::{
-    FrameStatus, LossReason, Observation, Params, PointQuality, PointStatus, Polarity, TargetError, TargetModel,
-    TargetPoint, MODEL_CORNERS,
+    FrameStatus, LossReason, ModelKind, Observation, Params, PointQuality, PointStatus, Polarity, TargetError,
+    TargetModel, TargetPoint, MODEL_CORNERS,
 };
-use crate::bridge::aruco;
-use crate::geometry::conic::{circle_center_from_conic, parallelogram_vanishing_line};
+use crate::geometry::conic::circle_center_from_conic;
 use crate::geometry::homography::{apply, square_to_quad};
 use crate::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
@@ -59,26 +58,25 @@ struct State {
 pub struct Tracker {
     model: TargetModel,
     params: Params,
-    /// Labels rotate least from these (the desired image's points), until a track exists.
-    reference: Option<[PixelPoint; 4]>,
     state: Option<State>,
     /// Last labelled points, kept when the track is dropped (labels for re-detection).
     last_labelled: Option<[PixelPoint; 4]>,
-    marker_cells: Option<usize>,
 }
 
 impl Tracker {
-    /// A tracker for `model`; `reference` holds the desired image's labelled points
-    /// (`None` when processing the desired image itself: canonical labels).
-    pub fn new(model: TargetModel, params: Params, reference: Option<[PixelPoint; 4]>) -> Self {
+    /// A tracker of the target taught from the desired image (see [`super::teach()`]).
+    pub fn new(model: TargetModel, params: Params) -> Self {
         Self {
             model,
             params,
-            reference,
             state: None,
             last_labelled: None,
-            marker_cells: None,
         }
+    }
+
+    /// What it tracks.
+    pub fn model(&self) -> &TargetModel {
+        &self.model
     }
 
     /// Forget the track: the next frame is detected from scratch.
@@ -103,25 +101,14 @@ impl Tracker {
         if self.state.is_none() {
             return self.acquire(image);
         }
-        match self.model {
-            TargetModel::Disks { polarity, .. } => self.track_disks(image, polarity),
-            TargetModel::Marker { dictionary, .. } => {
-                let cells = match self.marker_cells {
-                    Some(c) => c,
-                    None => {
-                        let c = aruco::marker_cells(dictionary)?;
-                        self.marker_cells = Some(c);
-                        c
-                    }
-                };
-                self.track_marker(image, cells)
-            }
+        match self.model.kind {
+            ModelKind::Disks { polarity, .. } => self.track_disks(image, polarity),
+            ModelKind::Marker { cells, .. } => self.track_marker(image, cells),
         }
     }
 
     fn acquire(&mut self, image: &GrayImage) -> Result<Observation, TargetError> {
-        let reference = self.last_labelled.or(self.reference);
-        let found = detect(image, &self.model, &self.params, reference.as_ref())?;
+        let found = detect(image, &self.model, &self.params, self.last_labelled.as_ref())?;
         Ok(self.start(&found))
     }
 
@@ -234,7 +221,7 @@ impl Tracker {
         let count = measured.iter().filter(|m| **m).count();
 
         // 4. Projected centres; lost points stay at their predictions.
-        let points = corrected_points(&fits, &predicted, params.center_correction_iterations);
+        let points = corrected_points(&self.model, &fits, &predicted, params.center_correction_iterations);
         let observation = Observation {
             points: [0, 1, 2, 3].map(|k| match &fits[k] {
                 Ok(f) => TargetPoint {
@@ -569,9 +556,10 @@ fn shape_change(previous: &Matrix2<f64>, current: &Matrix2<f64>) -> f64 {
     }
 }
 
-/// Step 4: measured disks move from their ellipse centres to the poles of the vanishing
-/// line of the quadrilateral (measured centres, predictions for lost points).
+/// Step 4: measured disks move from their ellipse centres to the poles of the plane's
+/// vanishing line where the points are (measured centres, predictions for lost points).
 fn corrected_points(
+    model: &TargetModel,
     fits: &[Result<DiskFit, LossReason>; 4],
     predicted: &[PixelPoint; 4],
     iterations: usize,
@@ -580,7 +568,7 @@ fn corrected_points(
     let centers = points;
     let conics = fits.each_ref().map(|f| f.as_ref().ok().and_then(|f| f.conic()));
     for _ in 0..iterations {
-        let Some(l) = parallelogram_vanishing_line(&points) else {
+        let Some(l) = model.vanishing_line_for(&points) else {
             return centers;
         };
         let mut next = points;

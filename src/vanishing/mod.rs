@@ -185,8 +185,28 @@ pub struct ReferenceFamily {
     pub in_plane: bool,
 }
 
+/// The target in the desired image as the vanishing stage needs it: its four labelled
+/// points and its plane's vanishing line `l*` (pixels), when known.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TargetPlane {
+    /// `p_1*..p_4*`.
+    pub points: [PixelPoint; 4],
+    /// `l*` in pixels (any scale); `None` when the plane's line is unknown.
+    pub vanishing_line: Option<Vec3>,
+}
+
+impl From<[PixelPoint; 4]> for TargetPlane {
+    /// A parallelogram target (points in order around it): `l*` from its sides.
+    fn from(points: [PixelPoint; 4]) -> Self {
+        TargetPlane {
+            points,
+            vanishing_line: parallelogram_vanishing_line(&points),
+        }
+    }
+}
+
 /// What is taught from the desired image: its line families, and the target's vanishing
-/// line `l*` when the target (a parallelogram, points in order around it) is given.
+/// line `l*` when the target is given.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
     /// Image size.
@@ -202,10 +222,10 @@ pub struct Reference {
 }
 
 impl Reference {
-    /// Learn the reference from the desired image and (optionally) the desired target points.
+    /// Learn the reference from the desired image and (optionally) the desired target.
     pub fn from_image(
         image: &GrayImage,
-        target: Option<[PixelPoint; 4]>,
+        target: Option<TargetPlane>,
         params: &Params,
     ) -> Result<Reference, VanishingError> {
         check_image(image, None)?;
@@ -224,13 +244,14 @@ impl Reference {
     pub fn from_families(
         found: Vec<Family>,
         size: (u32, u32),
-        target: Option<[PixelPoint; 4]>,
+        target: Option<TargetPlane>,
         params: &Params,
     ) -> Reference {
         let conditioning = Conditioning::for_image(size.0, size.1);
         let vanishing_line = target
-            .and_then(|t| parallelogram_vanishing_line(&t))
+            .and_then(|t| t.vanishing_line)
             .map(|l| (conditioning.inverse_matrix().transpose() * l).normalize());
+        let target = target.map(|t| t.points);
         let families = found
             .into_iter()
             .map(|family| {

@@ -8,7 +8,7 @@ use avs::geometry::{Mat3, Pose, Vec3};
 use avs::sim::oracle::visible_family_lengths;
 use avs::sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
 use avs::sim::TrueCamera;
-use avs::target::{Polarity, TargetModel};
+use avs::target::{DiskLayout, DiskPrior, Polarity, TargetPrior};
 use rand::Rng;
 
 pub const SIDE: f64 = 0.2;
@@ -44,12 +44,13 @@ pub fn world(layout: Layout, seed: u64, variation: f64) -> World {
     )
 }
 
-pub fn model() -> TargetModel {
-    TargetModel::Disks {
-        radius_over_side: RADIUS / SIDE,
-        polarity: Polarity::Dark,
-        marked: true,
-    }
+/// The printed design of the worlds here, as the stage is told it.
+pub fn prior() -> TargetPrior {
+    TargetPrior::Disks(DiskPrior {
+        polarity: Some(Polarity::Dark),
+        marked: Some(true),
+        layout: Some(DiskLayout::square(RADIUS / SIDE)),
+    })
 }
 
 pub fn random_camera(rng: &mut impl Rng) -> TrueCamera {
