@@ -97,6 +97,15 @@ fn errors(found: &[PixelPoint; 4], expected: &[PixelPoint; 4]) -> [f64; 4] {
     [0, 1, 2, 3].map(|k| (found[k].u - expected[k].u).hypot(found[k].v - expected[k].v))
 }
 
+/// [`errors`] under the cyclic relabelling that fits best (a target without a mark has
+/// no first point of its own: its labels come from the desired image).
+fn cyclic_errors(found: &[PixelPoint; 4], expected: &[PixelPoint; 4]) -> [f64; 4] {
+    (0..4)
+        .map(|s| errors(&[0, 1, 2, 3].map(|k| found[(k + s) % 4]), expected))
+        .min_by(|a, b| a.iter().sum::<f64>().total_cmp(&b.iter().sum::<f64>()))
+        .expect("four shifts")
+}
+
 struct Accuracy {
     rms: f64,
     worst: f64,
@@ -111,6 +120,20 @@ fn detection_accuracy(
     world: impl Fn(u64) -> World,
     model: &TargetPrior,
 ) -> Accuracy {
+    found_accuracy(n, seed, render_params, world, model, |found, _| found, errors)
+}
+
+/// Find the target with `prior` in `n` random views of `world(seed)`; `check` sees each
+/// model found (and may assert on it), `compare` gives the per-point errors.
+fn found_accuracy(
+    n: usize,
+    seed: u64,
+    render_params: RenderParams,
+    world: impl Fn(u64) -> World,
+    model: &TargetPrior,
+    check: impl Fn(TargetModel, usize) -> TargetModel,
+    compare: fn(&[PixelPoint; 4], &[PixelPoint; 4]) -> [f64; 4],
+) -> Accuracy {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let (mut sum2, mut count, mut worst, mut failures) = (0.0, 0, 0.0f64, 0);
     for i in 0..n {
@@ -120,7 +143,8 @@ fn detection_accuracy(
         let expected = truth(&camera, &world, &pose).unwrap();
         match teach(&image, model, None, &Params::default()) {
             Ok(found) => {
-                for e in errors(&found.points, &expected) {
+                let found = check(found, i);
+                for e in compare(&found.points, &expected) {
                     sum2 += e * e;
                     count += 1;
                     worst = worst.max(e);
@@ -128,6 +152,11 @@ fn detection_accuracy(
             }
             Err(e) => {
                 eprintln!("view {i}: {e}");
+                if let Some(dir) = std::env::var_os("AVS_DEBUG_SAVE") {
+                    image
+                        .save(std::path::Path::new(&dir).join(format!("view_{seed}_{i}.png")))
+                        .unwrap();
+                }
                 failures += 1;
             }
         }
@@ -467,7 +496,11 @@ fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
 }
 
 fn marker_world(seed: u64) -> World {
-    let bits = avs::bridge::aruco::marker_bits(MarkerDictionary::AprilTag36h11, 17).unwrap();
+    marker_world_of(seed, MarkerDictionary::AprilTag36h11, 17)
+}
+
+fn marker_world_of(seed: u64, dictionary: MarkerDictionary, id: u32) -> World {
+    let bits = avs::bridge::aruco::marker_bits(dictionary, id).unwrap();
     World::build(
         &WorldSpec {
             layout: Layout::Wall,
@@ -585,4 +618,171 @@ fn bad_frames_give_typed_errors_or_statuses_never_a_panic() {
         }
     }
     assert!(left, "a point leaving the image is reported as out of the image");
+}
+
+/// Noise, blur, gain, vignetting and uneven light: the renderer's sensor model.
+const SENSOR: RenderParams = RenderParams {
+    samples_per_pixel: 16,
+    noise_sigma: 2.0,
+    shot_noise: 0.05,
+    blur_sigma_px: 0.8,
+    gain: 0.8,
+    offset: 5.0,
+    vignetting: 0.3,
+    uneven_light: 0.3,
+    seed: 0,
+};
+
+#[test]
+fn with_no_prior_the_printed_target_is_found_and_labelled_by_its_mark() {
+    // The design `avs target` prints: dark dots, radius a tenth of the side, the mark;
+    // this world also has a larger centre disk and clutter around the plate.
+    let world = |s| disk_world(s, true, Polarity::Dark);
+    let check = |found: TargetModel, i| {
+        assert_eq!(found.describe(), "4 dark dots (marked)", "view {i}");
+        found
+    };
+    let acc = found_accuracy(60, 7000, SENSOR, world, &TargetPrior::Auto, check, errors);
+    eprintln!(
+        "printed target, no prior, sensor model: RMS {:.4} px, worst {:.4} px, {} failures of 60",
+        acc.rms, acc.worst, acc.failures
+    );
+    assert_eq!(acc.failures, 0);
+    assert!(acc.rms <= 0.05, "RMS {} px", acc.rms);
+}
+
+#[test]
+fn with_no_prior_unmarked_dots_of_either_polarity_are_found_beside_a_larger_centre_disk() {
+    for polarity in [Polarity::Light, Polarity::Dark] {
+        let world = move |s| disk_world(s, false, polarity);
+        let check = move |found: TargetModel, i| {
+            let want = format!("4 {} dots", avs::target::polarity_name(polarity));
+            assert_eq!(found.describe(), want, "view {i}");
+            found
+        };
+        let acc = found_accuracy(
+            40,
+            7100,
+            RenderParams::default(),
+            world,
+            &TargetPrior::Auto,
+            check,
+            cyclic_errors,
+        );
+        eprintln!(
+            "unmarked {polarity:?} dots, no prior: RMS {:.4} px, worst {:.4} px, {} failures of 40",
+            acc.rms, acc.worst, acc.failures
+        );
+        assert_eq!(acc.failures, 0, "{polarity:?}");
+        assert!(acc.rms <= 0.03, "{polarity:?}: RMS {} px", acc.rms);
+    }
+}
+
+#[test]
+fn with_no_prior_markers_of_any_dictionary_and_id_are_found() {
+    for (dictionary, id) in [
+        (MarkerDictionary::Aruco4x4_50, 3),
+        (MarkerDictionary::Aruco6x6_250, 201),
+        (MarkerDictionary::ArucoOriginal, 12),
+        (MarkerDictionary::AprilTag25h9, 30),
+        (MarkerDictionary::AprilTag36h11, 400),
+    ] {
+        let world = move |s| marker_world_of(s, dictionary, id);
+        let check = move |found: TargetModel, i| {
+            assert_eq!(found.describe(), format!("marker {dictionary} id {id}"), "view {i}");
+            found
+        };
+        let acc = found_accuracy(
+            12,
+            7200,
+            RenderParams::default(),
+            world,
+            &TargetPrior::Auto,
+            check,
+            errors,
+        );
+        eprintln!(
+            "{dictionary} id {id}, no prior: RMS {:.4} px, worst {:.4} px, {} failures of 12",
+            acc.rms, acc.worst, acc.failures
+        );
+        assert_eq!(acc.failures, 0, "{dictionary}");
+        assert!(acc.rms <= 0.05, "{dictionary}: RMS {} px", acc.rms);
+    }
+}
+
+/// A plain gray page with anti-aliased dots of `radius` px at `centers` (16 x 16 samples
+/// a pixel), dark on light.
+fn dots_page(width: u32, height: u32, centers: &[(f64, f64)], radius: f64) -> image::GrayImage {
+    image::GrayImage::from_fn(width, height, |x, y| {
+        let mut ink = 0.0f64;
+        for sy in 0..16 {
+            for sx in 0..16 {
+                let (u, v) = (
+                    x as f64 - 0.5 + (sx as f64 + 0.5) / 16.0,
+                    y as f64 - 0.5 + (sy as f64 + 0.5) / 16.0,
+                );
+                if centers.iter().any(|c| (u - c.0).hypot(v - c.1) <= radius) {
+                    ink += 1.0 / 256.0;
+                }
+            }
+        }
+        image::Luma([(210.0 - 170.0 * ink).round() as u8])
+    })
+}
+
+#[test]
+fn two_equal_targets_are_ambiguous_until_points_choose_one() {
+    use avs::target::TargetError;
+    let left = [(60.0, 80.0), (180.0, 80.0), (180.0, 200.0), (60.0, 200.0)];
+    let right = [(400.0, 60.0), (560.0, 100.0), (540.0, 260.0), (380.0, 220.0)];
+    let all: Vec<(f64, f64)> = left.iter().chain(&right).copied().collect();
+    let page = dots_page(640, 320, &all, 14.0);
+    match teach(&page, &TargetPrior::Auto, None, &Params::default()) {
+        Err(TargetError::Ambiguous(list)) => {
+            // On one plain page, any four equal dots with no other inside are a target:
+            // the two quadrilaterals and the one bridging them.
+            assert!(list.len() >= 2, "{list:?}");
+            for want in [&left, &right] {
+                let listed = list.iter().any(|c| {
+                    cyclic_errors(&c.points, &want.map(|(u, v)| PixelPoint::new(u, v)))
+                        .iter()
+                        .all(|e| *e < 0.2)
+                });
+                assert!(listed, "{want:?} not among {list:?}");
+            }
+            let message = TargetError::Ambiguous(list).to_string();
+            assert!(
+                message.contains("candidates fit equally well: 4 dark dots at (") && !message.contains('\n'),
+                "{message}"
+            );
+        }
+        other => panic!("expected ambiguity, got {other:?}"),
+    }
+    // Rough clicks (8 px off) pick the right-hand quadrilateral, labelled in their order.
+    let rough = [right[2], right[3], right[0], right[1]].map(|(u, v)| PixelPoint::new(u + 6.0, v - 5.0));
+    let found = teach(&page, &TargetPrior::Auto, Some(&rough), &Params::default()).unwrap();
+    let want = [right[2], right[3], right[0], right[1]].map(|(u, v)| PixelPoint::new(u, v));
+    for (k, e) in errors(&found.points, &want).iter().enumerate() {
+        assert!(*e < 0.1, "O_{}: {e} px", k + 1);
+    }
+    // Points far from any dot pick nothing.
+    let nowhere = [(300.0, 20.0), (320.0, 20.0), (320.0, 40.0), (300.0, 40.0)].map(|(u, v)| PixelPoint::new(u, v));
+    assert!(matches!(
+        teach(&page, &TargetPrior::Auto, Some(&nowhere), &Params::default()),
+        Err(TargetError::BadPoints(_))
+    ));
+    // One target alone is not ambiguous; a smaller set of dots beside it does not compete.
+    let single = dots_page(640, 320, &left, 14.0);
+    assert!(teach(&single, &TargetPrior::Auto, None, &Params::default()).is_ok());
+    let (big, small) = (dots_page(640, 320, &left, 14.0), dots_page(640, 320, &right, 6.0));
+    let page = image::GrayImage::from_fn(640, 320, |x, y| {
+        image::Luma([big.get_pixel(x, y)[0].min(small.get_pixel(x, y)[0])])
+    });
+    let found = teach(&page, &TargetPrior::Auto, None, &Params::default()).unwrap();
+    let want = left.map(|(u, v)| PixelPoint::new(u, v));
+    assert!(
+        cyclic_errors(&found.points, &want).iter().all(|e| *e < 0.1),
+        "{:?}",
+        found.points
+    );
 }

@@ -56,17 +56,26 @@ const MAX_LINE_COEFFICIENT: f64 = 100.0;
 /// Normalization of the ellipse centres: centroid at the origin, RMS distance 1.
 fn normalization(centers: &[PixelPoint]) -> Option<Mat3> {
     let n = centers.len() as f64;
-    let (mu, mv) = centers
-        .iter()
-        .fold((0.0, 0.0), |a, c| (a.0 + c.u / n, a.1 + c.v / n));
+    let (mu, mv) = centers.iter().fold((0.0, 0.0), |a, c| (a.0 + c.u / n, a.1 + c.v / n));
     let spread = (centers
         .iter()
         .map(|c| (c.u - mu).powi(2) + (c.v - mv).powi(2))
         .sum::<f64>()
         / n)
         .sqrt();
-    (spread > 1e-9 && spread.is_finite())
-        .then(|| Mat3::new(1.0 / spread, 0.0, -mu / spread, 0.0, 1.0 / spread, -mv / spread, 0.0, 0.0, 1.0))
+    (spread > 1e-9 && spread.is_finite()).then(|| {
+        Mat3::new(
+            1.0 / spread,
+            0.0,
+            -mu / spread,
+            0.0,
+            1.0 / spread,
+            -mv / spread,
+            0.0,
+            0.0,
+            1.0,
+        )
+    })
 }
 
 /// Normalized shapes and areas of the conics rectified by the line `(a, b, 1)`.
@@ -99,7 +108,13 @@ fn shape_residuals(shapes: &[Matrix2<f64>]) -> Option<Vec<f64>> {
     Some(
         shapes
             .iter()
-            .flat_map(|s| [s[(0, 0)] - mean[(0, 0)], s[(0, 1)] - mean[(0, 1)], s[(1, 1)] - mean[(1, 1)]])
+            .flat_map(|s| {
+                [
+                    s[(0, 0)] - mean[(0, 0)],
+                    s[(0, 1)] - mean[(0, 1)],
+                    s[(1, 1)] - mean[(1, 1)],
+                ]
+            })
             .collect(),
     )
 }
@@ -196,6 +211,28 @@ fn centred(conics: &[Mat3]) -> Option<(Mat3, Vec<Mat3>, Vec<PixelPoint>)> {
     Some((t, centred, centers))
 }
 
+/// A first guess of the line for circles of one radius: the image of a small circle at
+/// `x` has an area proportional to `(l . x)^3` (the plane-to-image Jacobian's determinant
+/// is `det(H) (l . x)^3`), so a least-squares plane through `area^(1/3)` over `(u, v)`
+/// gives `l` (centred coordinates, third coordinate scaled to 1). `None` with fewer than
+/// three ellipses or a line through the centroid.
+fn line_from_areas(centred: &[Mat3]) -> Option<(f64, f64)> {
+    if centred.len() < 3 {
+        return None;
+    }
+    let mut normal = nalgebra::Matrix3::<f64>::zeros();
+    let mut rhs = Vec3::zeros();
+    for c in centred {
+        let (center, sigma) = ellipse_from_conic(c)?;
+        let s = (4.0 * std::f64::consts::PI * sigma.determinant().max(0.0).sqrt()).cbrt();
+        let row = Vec3::new(center.u, center.v, 1.0);
+        normal += row * row.transpose();
+        rhs += row * s;
+    }
+    let l = normal.try_inverse()? * rhs;
+    (l[2].abs() > 1e-12).then(|| (l[0] / l[2], l[1] / l[2]))
+}
+
 /// The vanishing line of the plane of the circles whose images are `conics` (point conics
 /// of ellipses, pixel coordinates, at least two), and the rectified relative areas.
 /// `None` if a conic is not an ellipse or no line makes them all ellipses.
@@ -203,7 +240,11 @@ pub fn rectify(conics: &[Mat3], radii: Radii) -> Option<Rectified> {
     let (t, centred, centers) = centred(conics)?;
     let n = centred.len() as f64;
     let mut best: Option<(Vector2<f64>, f64)> = None;
-    for (a, b) in STARTS {
+    let first = match radii {
+        Radii::Equal => line_from_areas(&centred),
+        Radii::Any => None,
+    };
+    for (a, b) in first.into_iter().chain(STARTS) {
         if let Some((x, c)) = solve_from(&centred, Vector2::new(a, b), radii) {
             if best.as_ref().is_none_or(|(_, bc)| c < *bc) {
                 best = Some((x, c));
@@ -220,7 +261,11 @@ pub fn rectify(conics: &[Mat3], radii: Radii) -> Option<Rectified> {
     // Back to pixels: a line maps as l_px = T^T l_centred.
     let line = t.transpose() * Vec3::new(x[0], x[1], 1.0);
     let line = line / line.norm();
-    let sign = if line.dot(&centers[0].to_homogeneous()) < 0.0 { -1.0 } else { 1.0 };
+    let sign = if line.dot(&centers[0].to_homogeneous()) < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
     Some(Rectified {
         vanishing_line: line * sign,
         shape_rms: (shape_c / n).sqrt(),
@@ -288,7 +333,11 @@ mod tests {
     fn tells_a_larger_circle_apart() {
         let h = camera_homography(Vec3::new(0.6, -0.3, 0.2), Vec3::new(0.0, 0.01, 0.55));
         let radii = [0.012, 0.012, 0.024, 0.012];
-        let conics: Vec<Mat3> = QUAD.iter().zip(radii).map(|(&c, r)| image_conic(&h, c, r).unwrap()).collect();
+        let conics: Vec<Mat3> = QUAD
+            .iter()
+            .zip(radii)
+            .map(|(&c, r)| image_conic(&h, c, r).unwrap())
+            .collect();
         let got = rectify(&conics, Radii::Any).unwrap();
         assert!(got.shape_rms < 1e-7);
         // Area ratio 4 against the three others.

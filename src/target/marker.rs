@@ -150,6 +150,59 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
     Ok((line, contrast_sum / points.len() as f64, fit.kept))
 }
 
+/// Sub-samples per cell side in [`read_cells`].
+const CELL_SUBSAMPLES: usize = 3;
+/// The sub-samples cover the central part of a cell, this fraction of its side.
+const CELL_SAMPLED_FRACTION: f64 = 0.6;
+/// At most this fraction of a marker's cells may be non-uniform (a cell on the edge of a
+/// blur or a specular spot); a grid read with the wrong cell count straddles cells.
+const MAX_MIXED_CELLS: f64 = 0.08;
+
+/// The cells of the marker whose outer corners are `corners` (dictionary order), read with
+/// `cells` per side (border included): `true` for black, row-major. Each cell is sampled
+/// at [`CELL_SUBSAMPLES`]^2 points of its centre, thresholded halfway between the darkest
+/// and the brightest sample; `None` if more than [`MAX_MIXED_CELLS`] of the cells are
+/// mixed (the grid does not fit: another dictionary's marker, or no marker) or a sample
+/// leaves the image.
+pub fn read_cells(image: &GrayImage, corners: &[PixelPoint; 4], cells: usize) -> Option<Vec<bool>> {
+    let h = crate::geometry::homography::square_to_quad(corners)?;
+    let n = CELL_SUBSAMPLES;
+    let mut samples = vec![0.0; cells * cells * n * n];
+    for r in 0..cells {
+        for c in 0..cells {
+            for i in 0..n {
+                for j in 0..n {
+                    let offset = |k: usize| {
+                        0.5 - 0.5 * CELL_SAMPLED_FRACTION + CELL_SAMPLED_FRACTION * (k as f64 + 0.5) / n as f64
+                    };
+                    let x = (c as f64 + offset(j)) / cells as f64 - 0.5;
+                    let y = (r as f64 + offset(i)) / cells as f64 - 0.5;
+                    let p = crate::geometry::homography::apply(&h, (x, y))?;
+                    samples[((r * cells + c) * n + i) * n + j] = bilinear(image, p)?;
+                }
+            }
+        }
+    }
+    let lo = samples.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = samples.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if !(hi - lo > MIN_EDGE_CONTRAST) {
+        return None;
+    }
+    let threshold = 0.5 * (lo + hi);
+    let mut mixed = 0usize;
+    let black: Vec<bool> = samples
+        .chunks(n * n)
+        .map(|cell| {
+            let dark = cell.iter().filter(|v| **v < threshold).count();
+            if dark != 0 && dark != cell.len() {
+                mixed += 1;
+            }
+            2 * dark > cell.len()
+        })
+        .collect();
+    (mixed as f64 <= MAX_MIXED_CELLS * (cells * cells) as f64).then_some(black)
+}
+
 /// Find marker `id` of `dictionary` and measure its corners.
 pub fn detect_marker(image: &GrayImage, dictionary: MarkerDictionary, id: u32) -> Result<Detection, TargetError> {
     let found = aruco::detect_markers(image, dictionary)?;

@@ -45,17 +45,29 @@ pub const MAX_SHAPE_RMS: f64 = 0.1;
 /// about 6%).
 pub const MAX_AREA_RMS: f64 = 0.12;
 /// Candidates measured from their gray levels, best outline scores first.
-const MEASURED_CANDIDATES: usize = 12;
-/// Another candidate whose dots are at least this fraction of the chosen one's area is
-/// as good a target: the image is ambiguous.
+const MEASURED_CANDIDATES: usize = 24;
+/// Another candidate whose dots are at least this fraction of the chosen one's area (and
+/// whose fit is as good) is as good a target: the image is ambiguous.
 pub const EQUAL_PROMINENCE: f64 = 0.5;
+/// Candidates whose dots are under this fraction of the largest candidate's are not
+/// considered at all.
+pub const SMALL_PROMINENCE: f64 = 0.25;
+/// Fits within this factor of the best (plus [`FIT_FLOOR`]) are as good.
+pub const EQUAL_FIT_FACTOR: f64 = 3.0;
+/// Fit differences below this are measurement noise.
+pub const FIT_FLOOR: f64 = 0.01;
 /// A point given to pick a dot must lie within this many dot radii of it (or 12 px).
 const HINT_RADII: f64 = 3.0;
 /// Two markers whose corners are this close, px, are one (seen in two dictionaries).
 const SAME_MARKER_PX: f64 = 3.0;
 /// Error correction allowed when every dictionary is scanned (OpenCV's default 0.6 is
-/// for a dictionary that is known): fewer false markers in clutter.
-const SCAN_ERROR_CORRECTION: f64 = 0.2;
+/// for a dictionary that is known): a random 4x4 pattern is one of the 4000 codes (with
+/// rotations) of `aruco_4x4_1000` one time in sixteen, so every detection is also read
+/// again cell by cell ([`super::marker::read_cells`]).
+const SCAN_ERROR_CORRECTION: f64 = 0.3;
+/// Of several markers, those with a perimeter under this fraction of the largest one's
+/// are not chosen without `--marker-id` (clutter decoded by chance is small).
+const MARKER_PROMINENCE: f64 = 0.5;
 
 /// Find the target in the desired image `image`.
 ///
@@ -81,7 +93,11 @@ pub fn teach(
     }
 }
 
-fn teach_auto(image: &GrayImage, points: Option<&[PixelPoint; 4]>, params: &Params) -> Result<TargetModel, TargetError> {
+fn teach_auto(
+    image: &GrayImage,
+    points: Option<&[PixelPoint; 4]>,
+    params: &Params,
+) -> Result<TargetModel, TargetError> {
     let any_disks = DiskPrior::default();
     if let Some(p) = points {
         // The points name four dots, or a marker's corners.
@@ -94,7 +110,7 @@ fn teach_auto(image: &GrayImage, points: Option<&[PixelPoint; 4]>, params: &Para
     // Blobs inside a marker are its cells, not dots.
     let outlines: Vec<[PixelPoint; 4]> = markers.iter().map(|m| m.corners).collect();
     let disks = teach_disks(image, &any_disks, None, &outlines, params);
-    let marker = nearest_centre(image, &markers).map(|m| refined_marker(image, m));
+    let marker = first_refined(image, &by_centre_distance(image, &markers));
     match (marker, disks) {
         (Some(Ok(m)), Err(TargetError::NothingFound(_))) => Ok(m),
         (Some(Ok(m)), Ok(d)) => Err(TargetError::Ambiguous(vec![
@@ -169,6 +185,10 @@ struct Quad {
     fits: [DiskFit; 4],
     /// Mean dot area, px^2: how prominent it is.
     prominence: f64,
+    /// How well the dots fit four equal circles of one plane (or the layout): 0 is exact.
+    fit: f64,
+    /// Where the `avs target` mark is, if it is seen: it follows the dot at this position.
+    mark: Option<usize>,
 }
 
 fn teach_disks(
@@ -198,9 +218,9 @@ fn teach_disks(
             .into_iter()
             .next()
             .ok_or_else(|| TargetError::BadPoints(format!("no four dots of one polarity near {}", list_points(p))))?,
-        None => choose(quads, blob_count)?,
+        None => choose(quads, blob_count, prior.marked != Some(false))?,
     };
-    label(image, quad, prior, points, params)
+    label(quad, prior, points, params)
 }
 
 fn list_points(p: &[PixelPoint; 4]) -> String {
@@ -218,6 +238,10 @@ fn inside(q: &[PixelPoint; 4], p: PixelPoint) -> bool {
 }
 
 /// Every quadruple of blobs that can be the four dots, measured and tested.
+///
+/// Blobs are taken largest first and quadruples enumerated by their smallest member
+/// (all quadruples of the `m` largest blobs before any with the next one), so that the
+/// cap on quadruples ([`Params::max_quadruples`]) drops the faint clutter, not the target.
 fn quadruples(
     image: &GrayImage,
     found: &[Blob],
@@ -225,27 +249,19 @@ fn quadruples(
     layout: Option<&DiskLayout>,
     params: &Params,
 ) -> Vec<Quad> {
+    let mut found = found.to_vec();
+    found.sort_by(|a, b| b.area.total_cmp(&a.area));
+    let found = &found[..];
     let n = found.len();
-    let radius = |b: &Blob| (b.area / std::f64::consts::PI).sqrt();
-    let mut pair_ok = vec![false; n * n];
-    for i in 0..n {
-        for j in i + 1..n {
-            let (a, b) = (&found[i], &found[j]);
-            let ratio = a.area / b.area;
-            // Equal dots at depths up to a factor 2 apart: areas within a factor 8.
-            let distance = (a.center.u - b.center.u).hypot(a.center.v - b.center.v);
-            let ok = (1.0 / 8.0..=8.0).contains(&ratio) && distance > 2.5 * radius(a).max(radius(b));
-            pair_ok[i * n + j] = ok;
-            pair_ok[j * n + i] = ok;
-        }
-    }
+    let pair_ok = pair_table(found, layout);
+    let ok = |i: usize, j: usize| pair_ok[i * n + j];
     let centers: Vec<PixelPoint> = found.iter().map(|b| b.center).collect();
     let mut scored: Vec<(f64, [usize; 4])> = Vec::new();
     let mut tried = 0usize;
-    'outer: for i in 0..n {
-        for j in (i + 1..n).filter(|&j| pair_ok[i * n + j]) {
-            for k in (j + 1..n).filter(|&k| pair_ok[i * n + k] && pair_ok[j * n + k]) {
-                for l in (k + 1..n).filter(|&l| pair_ok[i * n + l] && pair_ok[j * n + l] && pair_ok[k * n + l]) {
+    'outer: for l in 3..n {
+        for k in (2..l).filter(|&k| ok(k, l)) {
+            for j in (1..k).filter(|&j| ok(j, k) && ok(j, l)) {
+                for i in (0..j).filter(|&i| ok(i, j) && ok(i, k) && ok(i, l)) {
                     tried += 1;
                     if tried > params.max_quadruples {
                         break 'outer;
@@ -253,8 +269,14 @@ fn quadruples(
                     let Some(order) = order_convex([i, j, k, l], &centers) else {
                         continue;
                     };
-                    let conics = order.map(|q| found[q].conic);
-                    if let Some(score) = outline_score(&conics, &order.map(|q| found[q].covariance), layout) {
+                    let blobs = order.map(|q| found[q]);
+                    if layout.is_none() && !areas_fit_a_plane(&blobs) {
+                        continue;
+                    }
+                    if encloses_a_like_blob(&blobs, found, order) {
+                        continue;
+                    }
+                    if let Some(score) = outline_score(&blobs, layout) {
                         scored.push((score, order));
                     }
                 }
@@ -262,41 +284,101 @@ fn quadruples(
         }
     }
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-    if std::env::var_os("AVS_DEBUG_TEACH").is_some() {
-        eprintln!("{polarity:?}: {n} blobs, {tried} quads, {} scored", scored.len());
-        for b in found { eprintln!("  blob ({:.1},{:.1}) area {:.1}", b.center.u, b.center.v, b.area); }
-        for (s, o) in scored.iter().take(20) {
-            let c = o.map(|q| found[q].center);
-            let fits = measure(image, o.map(|q| found[q]), polarity, params);
-            let r = fits.and_then(|f| conics_of(&f)).and_then(|c| rectify(&c, Radii::Equal));
-            eprintln!("  {s:.3} {:?} fit: {:?}", c.map(|p| (p.u.round(), p.v.round())), r.map(|r| (r.shape_rms, r.area_rms())));
-        }
-    }
     scored
         .iter()
         .take(MEASURED_CANDIDATES)
         .filter_map(|(_, order)| {
             let fits = measure(image, order.map(|q| found[q]), polarity, params)?;
-            fits_pass(&fits, layout).then(|| Quad {
+            let fit = fits_score(&fits, layout)?;
+            on_one_plate(image, &fits).then(|| Quad {
                 polarity,
                 fits,
                 prominence: fits.iter().map(|f| f.area).sum::<f64>() / 4.0,
+                fit,
+                mark: find_mark(image, &fits, polarity, layout),
             })
         })
         .collect()
 }
 
+/// Which pairs of blobs can be two of the dots. Equal dots at depths up to a factor 2
+/// apart have areas within a factor 8, and are at least a few radii apart. With a known
+/// layout, each must lie from the other, in the other's ellipse metric, about as far as
+/// the layout says (a circle of radius `r` has the metric `Sigma = r^2 / 4 I`, so dots
+/// `d` apart are `2 d / r` apart in it); that distance is affine-invariant and changes
+/// only with perspective.
+fn pair_table(found: &[Blob], layout: Option<&DiskLayout>) -> Vec<bool> {
+    let n = found.len();
+    let metric_range = layout.map(|l| {
+        let distances: Vec<f64> = (0..4)
+            .flat_map(|i| (i + 1..4).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                let (a, b) = (l.corners[i], l.corners[j]);
+                2.0 * (a.0 - b.0).hypot(a.1 - b.1) / l.radius
+            })
+            .collect();
+        let lo = distances.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = distances.iter().copied().fold(0.0, f64::max);
+        (LAYOUT_METRIC_RANGE.0 * lo, LAYOUT_METRIC_RANGE.1 * hi)
+    });
+    let mut table = vec![false; n * n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (&found[i], &found[j]);
+            let ratio = a.area / b.area;
+            let (dab, dba) = (a.metric_distance(b), b.metric_distance(a));
+            let ok = (1.0 / 8.0..=8.0).contains(&ratio)
+                && match metric_range {
+                    Some((lo, hi)) => (lo..=hi).contains(&dab) && (lo..=hi).contains(&dba),
+                    // Apart by at least MIN_METRIC_DISTANCE in both metrics (5: two and a
+                    // half radii between centres).
+                    None => dab.min(dba) > MIN_METRIC_DISTANCE && dab / dba < 2.5 && dba / dab < 2.5,
+                };
+            table[i * n + j] = ok;
+            table[j * n + i] = ok;
+        }
+    }
+    table
+}
+
+/// With a layout: the metric distances of two dots lie within these factors of the
+/// layout's shortest and longest (perspective changes them).
+const LAYOUT_METRIC_RANGE: (f64, f64) = (0.35, 2.2);
+/// Without a layout: two dots are at least this far apart in each other's metric.
+const MIN_METRIC_DISTANCE: f64 = 5.0;
+/// The cube roots of the areas of four coplanar equal circles' images are an affine
+/// function of position (below); this is the largest misfit, relative to their mean.
+const MAX_AREA_PLANE_MISFIT: f64 = 0.1;
+
+/// Whether the four blobs' sizes can be those of equal circles on one plane. The image of
+/// a small circle of radius `r` at image point `x` has area `pi r^2 det(H) (l . x)^3`
+/// (`l` the vanishing line, `H` the plane-to-image homography), so `area^(1/3)` is an
+/// affine function of `(u, v)`: three blobs fix it, the fourth must fit.
+fn areas_fit_a_plane(blobs: &[Blob; 4]) -> bool {
+    let s = blobs.map(|b| b.area.cbrt());
+    let mean = s.iter().sum::<f64>() / 4.0;
+    let rows = [0, 1, 2].map(|k| [blobs[k].center.u, blobs[k].center.v, 1.0]);
+    let m = nalgebra::Matrix3::from_fn(|r, c| rows[r][c]);
+    let Some(coefficients) = m
+        .try_inverse()
+        .map(|inv| inv * nalgebra::Vector3::new(s[0], s[1], s[2]))
+    else {
+        return false;
+    };
+    let predicted = coefficients.dot(&nalgebra::Vector3::new(blobs[3].center.u, blobs[3].center.v, 1.0));
+    ((predicted - s[3]) / mean).abs() <= MAX_AREA_PLANE_MISFIT
+}
+
 /// The outline test: a score (lower is better) or `None`.
-fn outline_score(conics: &[Mat3; 4], covariances: &[nalgebra::Matrix2<f64>; 4], layout: Option<&DiskLayout>) -> Option<f64> {
+fn outline_score(blobs: &[Blob; 4], layout: Option<&DiskLayout>) -> Option<f64> {
     match layout {
         Some(layout) => {
-            let centers = conics.map(|c| crate::geometry::conic::ellipse_from_conic(&c).map(|e| e.0));
-            let centers = [centers[0]?, centers[1]?, centers[2]?, centers[3]?];
             // Outline moments run through boundary pixel centres: a little small.
-            super::detect::layout_consistency(&centers, covariances, layout, (-0.9, 0.3), 0.3, 0.08).map(|(s, _)| s)
+            let (centers, covariances) = (blobs.map(|b| b.center), blobs.map(|b| b.covariance));
+            super::detect::layout_consistency(&centers, &covariances, layout, (-0.9, 0.3), 0.3, 0.08).map(|(s, _)| s)
         }
         None => {
-            let r = rectify(conics, Radii::Equal)?;
+            let r = rectify(&blobs.map(|b| b.conic), Radii::Equal)?;
             let (shape, area) = (r.shape_rms, r.area_rms());
             (shape <= MAX_OUTLINE_SHAPE_RMS && area <= MAX_OUTLINE_AREA_RMS)
                 .then(|| (shape / MAX_SHAPE_RMS).powi(2) + (area / MAX_AREA_RMS).powi(2))
@@ -304,8 +386,83 @@ fn outline_score(conics: &[Mat3; 4], covariances: &[nalgebra::Matrix2<f64>; 4], 
     }
 }
 
-/// The strict test on the gray-level fits.
-fn fits_pass(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> bool {
+/// Blobs of the quadruple's size (area within [`LIKE_AREA_RATIO`] of its dots' mean)
+/// inside its quadrilateral make it a mixture of two targets or part of a grid: the
+/// target's four dots are the outer ones. A central disk, a mark or text of another size
+/// inside do not count.
+fn encloses_a_like_blob(quad: &[Blob; 4], found: &[Blob], members: [usize; 4]) -> bool {
+    let mean = quad.iter().map(|b| b.area).sum::<f64>() / 4.0;
+    let corners = quad.map(|b| b.center);
+    found.iter().enumerate().any(|(i, b)| {
+        !members.contains(&i)
+            && (1.0 / LIKE_AREA_RATIO..=LIKE_AREA_RATIO).contains(&(b.area / mean))
+            && inside(&corners, b.center)
+    })
+}
+
+/// See [`encloses_a_like_blob`].
+const LIKE_AREA_RATIO: f64 = 2.0;
+
+/// Whether the four dots sit on one plate: their backgrounds and contrasts alike, and the
+/// plate between neighbours plain. Along each side, between the dots, the gray level is
+/// compared with the background interpolated from its two dots: at most
+/// [`MAX_SIDE_CLUTTER`] of the samples may differ from it by more than [`SIDE_DEVIATION`]
+/// of the dots' contrast (the `avs target` mark covers 11% of the sampled side). A quadruple made of
+/// dots of two plates, or of a dot and some clutter, crosses plate edges and texture.
+fn on_one_plate(image: &GrayImage, fits: &[DiskFit; 4]) -> bool {
+    let backgrounds = fits.map(|f| f.background.max(1.0));
+    let contrasts = fits.map(|f| f.contrast.abs().max(1.0));
+    let spread = |v: [f64; 4]| {
+        let (lo, hi) = (
+            v.iter().copied().fold(f64::INFINITY, f64::min),
+            v.iter().copied().fold(0.0, f64::max),
+        );
+        hi / lo
+    };
+    if spread(backgrounds) > MAX_PLATE_LEVEL_RATIO || spread(contrasts) > MAX_PLATE_LEVEL_RATIO {
+        return false;
+    }
+    (0..4).all(|k| side_clutter(image, &fits[k], &fits[(k + 1) % 4]).is_some_and(|c| c <= MAX_SIDE_CLUTTER))
+}
+
+/// See [`on_one_plate`].
+const MAX_SIDE_CLUTTER: f64 = 0.15;
+/// A side sample differs from the plate by more than this fraction of the dots' contrast.
+const SIDE_DEVIATION: f64 = 0.35;
+/// Backgrounds (and contrasts) of the four dots within this factor of each other.
+const MAX_PLATE_LEVEL_RATIO: f64 = 2.0;
+/// Samples along a side.
+const SIDE_SAMPLES: usize = 48;
+
+/// The fraction of samples along the side from dot `a` to dot `b` (outside both dots,
+/// with a gap of half a radius) that do not look like the plate.
+fn side_clutter(image: &GrayImage, a: &DiskFit, b: &DiskFit) -> Option<f64> {
+    let length = (b.center.u - a.center.u).hypot(b.center.v - a.center.v);
+    let radius = |f: &DiskFit| 2.0 * f.covariance.trace().sqrt() / std::f64::consts::SQRT_2;
+    let (t0, t1) = (1.5 * radius(a) / length, 1.0 - 1.5 * radius(b) / length);
+    if !(t1 > t0) {
+        return None;
+    }
+    let mut off = 0usize;
+    for s in 0..SIDE_SAMPLES {
+        let t = t0 + (t1 - t0) * (s as f64 + 0.5) / SIDE_SAMPLES as f64;
+        let p = PixelPoint::new(
+            a.center.u + t * (b.center.u - a.center.u),
+            a.center.v + t * (b.center.v - a.center.v),
+        );
+        let level = crate::edge::bilinear(image, p)?;
+        let background = (1.0 - t) * a.background + t * b.background;
+        let contrast = ((1.0 - t) * a.contrast + t * b.contrast).abs().max(1.0);
+        if (level - background).abs() > SIDE_DEVIATION * contrast {
+            off += 1;
+        }
+    }
+    Some(off as f64 / SIDE_SAMPLES as f64)
+}
+
+/// The strict test on the gray-level fits: `None` if they fail it, else how well they fit
+/// (0 is exact).
+fn fits_score(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> Option<f64> {
     match layout {
         Some(layout) => super::detect::layout_consistency(
             &fits.map(|f| f.center),
@@ -315,12 +472,19 @@ fn fits_pass(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> bool {
             0.12,
             0.04,
         )
-        .is_some(),
+        .map(|(score, _)| score.sqrt()),
         None => {
-            let Some(conics) = conics_of(fits) else { return false };
-            rectify(&conics, Radii::Equal).is_some_and(|r| r.shape_rms <= MAX_SHAPE_RMS && r.area_rms() <= MAX_AREA_RMS)
+            let r = rectify(&conics_of(fits)?, Radii::Equal)?;
+            (r.shape_rms <= MAX_SHAPE_RMS && r.area_rms() <= MAX_AREA_RMS).then(|| r.shape_rms.hypot(r.area_rms()))
         }
     }
+}
+
+/// Where the `avs target` mark is on a quadruple in convex order, if it is seen.
+fn find_mark(image: &GrayImage, fits: &[DiskFit; 4], polarity: Polarity, layout: Option<&DiskLayout>) -> Option<usize> {
+    let (_, line_at) = plane_line(&conics_of(fits)?, fits, layout).ok()?;
+    let line = line_at(&fits.map(|f| f.center))?;
+    mark_position(image, &line, fits, polarity)
 }
 
 fn conics_of(fits: &[DiskFit; 4]) -> Option<[Mat3; 4]> {
@@ -354,17 +518,35 @@ fn pick_by_points(
         polarity,
         fits,
         prominence: fits.iter().map(|f| f.area).sum::<f64>() / 4.0,
+        fit: 0.0,
+        mark: None,
     })
 }
 
-/// The most prominent candidate, unless another is about as prominent.
-fn choose(mut quads: Vec<Quad>, blob_count: usize) -> Result<Quad, TargetError> {
+/// The candidate that fits best, unless another one, as prominent, fits about as well.
+///
+/// Candidates with dots under [`SMALL_PROMINENCE`] of the largest candidate's are left
+/// out (text, specks); of the rest the best fit (rectified shapes and areas, or the
+/// layout's conics) is chosen; another set of dots whose fit is within
+/// [`EQUAL_FIT_FACTOR`] of it (plus [`FIT_FLOOR`], the noise) and whose dots are at
+/// least [`EQUAL_PROMINENCE`] as large is an equally good target.
+fn choose(mut quads: Vec<Quad>, blob_count: usize, prefer_marked: bool) -> Result<Quad, TargetError> {
+    // The mark says which four dots are the printed target (dots of the wall or another
+    // plate beside it may be as round, as large and as coplanar).
+    if prefer_marked && quads.iter().any(|q| q.mark.is_some()) {
+        quads.retain(|q| q.mark.is_some());
+    }
+    let largest = quads.iter().map(|q| q.prominence).fold(0.0, f64::max);
+    let mut quads: Vec<Quad> = quads
+        .into_iter()
+        .filter(|q| q.prominence >= SMALL_PROMINENCE * largest)
+        .collect();
     if quads.is_empty() {
         return Err(TargetError::NothingFound(format!(
             "no four equal dots on one plane among {blob_count} blobs"
         )));
     }
-    quads.sort_by(|a, b| b.prominence.total_cmp(&a.prominence));
+    quads.sort_by(|a, b| a.fit.total_cmp(&b.fit));
     let same_set = |a: &Quad, b: &Quad| {
         a.fits.iter().all(|f| {
             b.fits
@@ -375,7 +557,11 @@ fn choose(mut quads: Vec<Quad>, blob_count: usize) -> Result<Quad, TargetError> 
     let best = &quads[0];
     let rivals: Vec<&Quad> = quads[1..]
         .iter()
-        .filter(|q| q.prominence >= EQUAL_PROMINENCE * best.prominence && !same_set(q, best))
+        .filter(|q| {
+            q.prominence >= EQUAL_PROMINENCE * best.prominence
+                && q.fit <= EQUAL_FIT_FACTOR * best.fit + FIT_FLOOR
+                && !same_set(q, best)
+        })
         .collect();
     if rivals.is_empty() {
         return Ok(quads.swap_remove(0));
@@ -391,7 +577,6 @@ fn choose(mut quads: Vec<Quad>, blob_count: usize) -> Result<Quad, TargetError> 
 
 /// Labels, the plane's vanishing line and the projected centres of a chosen quadruple.
 fn label(
-    image: &GrayImage,
     quad: Quad,
     prior: &DiskPrior,
     points: Option<&[PixelPoint; 4]>,
@@ -403,7 +588,9 @@ fn label(
         let c = fits.map(|f| f.center);
         let cross = (c[1].u - c[0].u) * (c[2].v - c[1].v) - (c[1].v - c[0].v) * (c[2].u - c[1].u);
         if order_convex([0, 1, 2, 3], &c).is_none() && order_convex([0, 3, 2, 1], &c).is_none() {
-            return Err(TargetError::BadPoints("the four dots are not the corners of a convex quadrilateral, in order".into()));
+            return Err(TargetError::BadPoints(
+                "the four dots are not the corners of a convex quadrilateral, in order".into(),
+            ));
         }
         if cross < 0.0 {
             fits = [fits[0], fits[3], fits[2], fits[1]];
@@ -412,12 +599,11 @@ fn label(
     let conics = conics_of(&fits).ok_or_else(|| TargetError::NothingFound("degenerate dot ellipses".into()))?;
     let (plane, line_at) = plane_line(&conics, &fits, prior.layout.as_ref())?;
     let centers = fits.map(|f| f.center);
-    let desired_line = line_at(&centers);
     let mut marked = false;
     if points.is_none() {
         let shift = match prior.marked {
             Some(false) => None,
-            _ => desired_line.and_then(|l| mark_position(image, &l, &fits, quad.polarity)),
+            _ => quad.mark,
         };
         let shift = match (shift, prior.marked) {
             (Some(k), _) => {
@@ -447,7 +633,11 @@ fn label(
 type LineAt = Box<dyn Fn(&[PixelPoint; 4]) -> Option<Vec3>>;
 
 /// How the plane's vanishing line follows from four labelled points of this image.
-fn plane_line(conics: &[Mat3; 4], fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> Result<(PlaneLine, LineAt), TargetError> {
+fn plane_line(
+    conics: &[Mat3; 4],
+    fits: &[DiskFit; 4],
+    layout: Option<&DiskLayout>,
+) -> Result<(PlaneLine, LineAt), TargetError> {
     if let Some(layout) = layout {
         if layout.is_parallelogram() {
             return Ok((PlaneLine::Parallelogram, Box::new(|p| parallelogram_vanishing_line(p))));
@@ -463,7 +653,8 @@ fn plane_line(conics: &[Mat3; 4], fits: &[DiskFit; 4], layout: Option<&DiskLayou
         };
         return Ok((PlaneLine::Layout, Box::new(line_at)));
     }
-    let rectified = rectify(conics, Radii::Equal).ok_or_else(|| TargetError::NothingFound("the dots do not rectify".into()))?;
+    let rectified =
+        rectify(conics, Radii::Equal).ok_or_else(|| TargetError::NothingFound("the dots do not rectify".into()))?;
     // A parallelogram's line explains the ellipses about as well as the best line: take
     // it (exact in every frame, no ellipse noise).
     let centers = fits.map(|f| f.center);
@@ -492,37 +683,93 @@ struct SeenMarker {
     corners: [PixelPoint; 4],
 }
 
+/// The cells of `id` that the image shows wrong, `None` if the grid does not fit.
+fn bit_errors(
+    image: &GrayImage,
+    dictionary: MarkerDictionary,
+    id: u32,
+    corners: &[PixelPoint; 4],
+) -> Result<Option<usize>, TargetError> {
+    let bits = aruco::marker_bits(dictionary, id).map_err(|e| TargetError::NothingFound(e.to_string()))?;
+    Ok(super::marker::read_cells(image, corners, bits.cells)
+        .map(|read| read.iter().zip(&bits.black).filter(|(a, b)| a != b).count()))
+}
+
+/// Every marker in view: of `prior`'s dictionary, or of every predefined one.
 fn scan_markers(image: &GrayImage, prior: &MarkerPrior) -> Result<Vec<SeenMarker>, TargetError> {
     let (dictionaries, correction) = match prior.dictionary {
         Some(d) => (vec![d], None),
         None => (MarkerDictionary::ALL.to_vec(), Some(SCAN_ERROR_CORRECTION)),
     };
-    let mut seen: Vec<SeenMarker> = Vec::new();
+    let mut seen: Vec<(SeenMarker, usize)> = Vec::new();
     for dictionary in dictionaries {
         for (id, corners) in aruco::detect_markers_with(image, dictionary, correction)? {
-            let same = |m: &SeenMarker| {
-                m.corners
+            // Read again: a marker of another grid decoded by chance has mixed cells, and
+            // of two dictionaries of one grid the one with fewer wrong bits is the marker's.
+            let Some(errors) = bit_errors(image, dictionary, id, &corners)? else {
+                continue;
+            };
+            let same = |m: &(SeenMarker, usize)| {
+                m.0.corners
                     .iter()
                     .zip(&corners)
                     .all(|(a, b)| (a.u - b.u).hypot(a.v - b.v) < SAME_MARKER_PX)
             };
-            if !seen.iter().any(same) {
-                seen.push(SeenMarker { dictionary, id, corners });
+            let marker = SeenMarker {
+                dictionary,
+                id,
+                corners,
+            };
+            match seen.iter_mut().find(|m| same(m)) {
+                Some(m) if errors < m.1 => *m = (marker, errors),
+                Some(_) => {}
+                None => seen.push((marker, errors)),
             }
         }
     }
-    Ok(seen)
+    Ok(seen.into_iter().map(|(m, _)| m).collect())
 }
 
-fn nearest_centre<'a>(image: &GrayImage, markers: &'a [SeenMarker]) -> Option<&'a SeenMarker> {
+/// The markers at least [`MARKER_PROMINENCE`] as large as the largest, ordered by the
+/// distance of their centre from the image centre.
+fn by_centre_distance(image: &GrayImage, markers: &[SeenMarker]) -> Vec<SeenMarker> {
+    let perimeter = |m: &SeenMarker| {
+        (0..4)
+            .map(|k| m.corners[k].distance(&m.corners[(k + 1) % 4]))
+            .sum::<f64>()
+    };
+    let largest = markers.iter().map(perimeter).fold(0.0, f64::max);
+    let markers: Vec<SeenMarker> = markers
+        .iter()
+        .copied()
+        .filter(|m| perimeter(m) >= MARKER_PROMINENCE * largest)
+        .collect();
     let (cu, cv) = (0.5 * (image.width() as f64 - 1.0), 0.5 * (image.height() as f64 - 1.0));
-    markers.iter().min_by(|a, b| {
-        let d = |m: &SeenMarker| {
-            let (u, v) = m.corners.iter().fold((0.0, 0.0), |s, p| (s.0 + p.u / 4.0, s.1 + p.v / 4.0));
-            (u - cu).hypot(v - cv)
-        };
-        d(a).total_cmp(&d(b))
-    })
+    let d = |m: &SeenMarker| {
+        let (u, v) = m
+            .corners
+            .iter()
+            .fold((0.0, 0.0), |s, p| (s.0 + p.u / 4.0, s.1 + p.v / 4.0));
+        (u - cu).hypot(v - cv)
+    };
+    let mut sorted = markers;
+    sorted.sort_by(|a, b| d(a).total_cmp(&d(b)));
+    sorted
+}
+
+/// The first of `candidates` whose edges measure. A marker printed with a white margin on
+/// a darker surface is seen twice, a cell apart: the outer outline is not its border.
+fn first_refined(image: &GrayImage, candidates: &[SeenMarker]) -> Option<Result<TargetModel, TargetError>> {
+    let mut first_error = None;
+    for m in candidates {
+        match refined_marker(image, m) {
+            Ok(model) => return Some(Ok(model)),
+            Err(e) => {
+                first_error.get_or_insert(e);
+            }
+        }
+    }
+    first_error.map(Err)
 }
 
 fn refined_marker(image: &GrayImage, m: &SeenMarker) -> Result<TargetModel, TargetError> {
@@ -549,25 +796,37 @@ fn teach_marker(
     points: Option<&[PixelPoint; 4]>,
 ) -> Result<TargetModel, TargetError> {
     let seen = scan_markers(image, prior)?;
-    let wanted: Vec<SeenMarker> = seen.iter().copied().filter(|m| prior.id.is_none_or(|id| m.id == id)).collect();
-    let chosen = match points {
-        Some(p) => wanted.iter().min_by(|a, b| hint_distance(a, p).total_cmp(&hint_distance(b, p))),
-        None => nearest_centre(image, &wanted),
+    let wanted: Vec<SeenMarker> = seen
+        .iter()
+        .copied()
+        .filter(|m| prior.id.is_none_or(|id| m.id == id))
+        .collect();
+    let ordered = match points {
+        Some(p) => {
+            let mut w = wanted;
+            w.sort_by(|a, b| hint_distance(a, p).total_cmp(&hint_distance(b, p)));
+            w
+        }
+        None => by_centre_distance(image, &wanted),
     };
-    let Some(chosen) = chosen else {
-        return Err(TargetError::MarkerNotFound {
+    first_refined(image, &ordered).unwrap_or_else(|| {
+        Err(TargetError::MarkerNotFound {
             wanted: describe_wanted(prior),
             seen: describe_seen(&seen),
-        });
-    };
-    refined_marker(image, chosen)
+        })
+    })
 }
 
 /// Sum over the given points of the distance to the nearest corner.
 fn hint_distance(m: &SeenMarker, points: &[PixelPoint; 4]) -> f64 {
     points
         .iter()
-        .map(|p| m.corners.iter().map(|c| (c.u - p.u).hypot(c.v - p.v)).fold(f64::INFINITY, f64::min))
+        .map(|p| {
+            m.corners
+                .iter()
+                .map(|c| (c.u - p.u).hypot(c.v - p.v))
+                .fold(f64::INFINITY, f64::min)
+        })
         .sum()
 }
 
