@@ -23,8 +23,8 @@
 
 pub mod bridge;
 pub mod closed_loop;
-pub mod design;
 pub mod control;
+pub mod design;
 pub mod edge;
 pub mod geometry;
 pub mod overlay;
