@@ -183,13 +183,8 @@ pub(crate) fn layout_consistency(
     let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
     let h = square_to_quad(centers)? * square_to_quad(&plate)?.try_inverse()?;
     let mut predicted = [Matrix2::zeros(); 4];
-    for k in 0..4 {
-        predicted[k] = ellipse_from_conic(&crate::geometry::conic::image_conic(
-            &h,
-            layout.corners[k],
-            layout.radius,
-        )?)?
-        .1;
+    for (p, &corner) in predicted.iter_mut().zip(&layout.corners) {
+        *p = ellipse_from_conic(&crate::geometry::conic::image_conic(&h, corner, layout.radius)?)?.1;
     }
     conic_consistency(&predicted, covariances, log_scale_range, max_residual, max_shape).map(|s| (s, h))
 }

@@ -470,7 +470,7 @@ fn plane_line(
 ) -> Result<(PlaneLine, LineAt), TargetError> {
     if let Some(layout) = layout {
         if layout.is_parallelogram() {
-            return Ok((PlaneLine::Parallelogram, Box::new(|p| parallelogram_vanishing_line(p))));
+            return Ok((PlaneLine::Parallelogram, Box::new(parallelogram_vanishing_line)));
         }
         let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
         let plate_to_square = square_to_quad(&plate)
@@ -490,7 +490,7 @@ fn plane_line(
     let centers = fits.map(|f| f.center);
     if let Some(l) = parallelogram_vanishing_line(&centers) {
         if shape_rms_at(conics, &l).is_some_and(|s| s <= (2.0 * rectified.shape_rms).max(PARALLELOGRAM_SHAPE_FLOOR)) {
-            return Ok((PlaneLine::Parallelogram, Box::new(|p| parallelogram_vanishing_line(p))));
+            return Ok((PlaneLine::Parallelogram, Box::new(parallelogram_vanishing_line)));
         }
     }
     let line = rectified.vanishing_line;
