@@ -23,7 +23,7 @@ fn plate_world(kind: TargetKind) -> World {
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
         },
-        TargetSpec { side: 0.2, kind },
+        TargetSpec::square(0.2, kind),
         Polarity::Dark,
     )
 }
@@ -223,7 +223,7 @@ fn anti_aliased_edge_pixels_hold_the_covered_fraction() {
     let world = plate_world(disks(0.02));
     let pose = Pose::new(Mat3::identity(), Vec3::new(0.0, 0.0, 1.0));
     let img = render(&world, &camera, &pose, &exact(1024), 0);
-    let half = world.target.plate_half();
+    let half = world.target.plate().half.0;
     let edge_u = 160.3 - 400.0 * half;
     let col = edge_u.round() as u32;
     // Pixel `col` covers [col - 0.5, col + 0.5]; the plate lies right of the edge.
@@ -248,10 +248,7 @@ fn same_seed_same_frame_gives_identical_pixels() {
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
         },
-        TargetSpec {
-            side: 0.2,
-            kind: disks(0.02),
-        },
+        TargetSpec::square(0.2, disks(0.02)),
         Polarity::Dark,
     );
     let params = RenderParams {

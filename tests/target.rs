@@ -24,15 +24,15 @@ fn disk_world(seed: u64, mark: bool, polarity: Polarity) -> World {
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
         },
-        TargetSpec {
-            side: SIDE,
-            kind: TargetKind::Disks {
+        TargetSpec::square(
+            SIDE,
+            TargetKind::Disks {
                 radius: RADIUS,
                 polarity,
                 mark,
                 center_disk: true,
             },
-        },
+        ),
         polarity,
     )
 }
@@ -76,8 +76,7 @@ fn random_view(rng: &mut impl Rng, world: &World) -> (TrueCamera, Pose) {
             rng.gen_range(-std::f64::consts::PI..std::f64::consts::PI),
             (rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08)),
         );
-        let h = world.target.plate_half();
-        let plate_in_image = [(-h, -h), (h, -h), (h, h), (-h, h)].iter().all(|&(x, y)| {
+        let plate_in_image = world.target.plate().corners().iter().all(|&(x, y)| {
             camera
                 .project(&pose.transform_point(&Vec3::new(x, y, 0.0)))
                 .is_some_and(|p| p.u > 2.0 && p.v > 2.0 && p.u < 637.0 && p.v < 477.0)
@@ -477,10 +476,7 @@ fn marker_world(seed: u64) -> World {
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
         },
-        TargetSpec {
-            side: SIDE,
-            kind: TargetKind::Marker { bits },
-        },
+        TargetSpec::square(SIDE, TargetKind::Marker { bits }),
         Polarity::Dark,
     )
 }

@@ -1,9 +1,9 @@
 //! Marker dictionaries from OpenCV's `aruco` module.
 
 use super::{CvContext, CvError};
+use crate::design::MarkerDictionary;
 use crate::geometry::PixelPoint;
 use crate::sim::world::MarkerBits;
-use crate::design::MarkerDictionary;
 use image::GrayImage;
 use opencv::core::{Mat, MatTraitConst, Point2f, Vector};
 use opencv::{aruco, prelude::*};
@@ -68,6 +68,12 @@ pub fn marker_bits(dictionary: MarkerDictionary, id: u32) -> Result<MarkerBits, 
         }
     }
     Ok(MarkerBits { cells, black })
+}
+
+/// How many markers the dictionary has (ids `0..size`).
+pub fn dictionary_size(dictionary: MarkerDictionary) -> Result<usize, CvError> {
+    let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
+    Ok(dict.bytes_list().rows().max(0) as usize)
 }
 
 /// Cells per side of the dictionary's markers, one-cell black border included.

@@ -2,11 +2,14 @@
 //! the key. Every key except the `[camera]` table has a default (see the README).
 
 use crate::bridge::aruco::MarkerError;
+pub use crate::design::{
+    DesignError, LayoutShape, MarkerDictionary, PolarityChoice, Purpose, TargetDesign, TargetKindName,
+};
 use crate::geometry::{Pose, Vec3};
 use crate::sim::faults::Fault;
 use crate::sim::render::RenderParams;
 use crate::sim::trajectory;
-use crate::sim::world::{Layout, Polarity, TargetKind, TargetSpec, World, WorldSpec};
+use crate::sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
 use crate::sim::TrueCamera;
 use serde::Deserialize;
 use std::path::Path;
@@ -50,6 +53,14 @@ pub enum ScenarioError {
         /// The TOML parser's message, with line and key.
         message: String,
     },
+    /// A target design that is not valid (the message names the key).
+    #[error("{origin}: {source}")]
+    Design {
+        /// File or built-in name.
+        origin: String,
+        /// What is wrong.
+        source: DesignError,
+    },
     /// A value out of its range.
     #[error("{origin}: key '{key}' = {value}: {expected}")]
     Range {
@@ -88,9 +99,9 @@ pub struct Scenario {
     /// The initial pose.
     #[serde(default)]
     pub initial: InitialSection,
-    /// The target.
+    /// The target's design (rendered: a definite polarity; an absent `marker_id` is 0).
     #[serde(default)]
-    pub target: TargetSection,
+    pub target: TargetDesign,
     /// The world around the target.
     #[serde(default)]
     pub world: WorldSection,
@@ -243,40 +254,6 @@ pub struct InitialSection {
     pub rotation_deg: [f64; 3],
 }
 
-/// Target kind.
-#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
-#[serde(rename_all = "lowercase")]
-pub enum TargetKindName {
-    /// Four disks at the corners of a square.
-    Disks,
-    /// A square fiducial marker.
-    Marker,
-}
-
-pub use crate::target::MarkerDictionary;
-
-/// `[target]`.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields, default)]
-pub struct TargetSection {
-    /// `disks` or `marker`.
-    pub kind: TargetKindName,
-    /// Side of the square of the four points, metres.
-    pub side_m: f64,
-    /// Disk radius, metres.
-    pub radius_m: f64,
-    /// `dark` (dark features on a light plate) or `light`.
-    pub polarity: Polarity,
-    /// Distinguishing mark next to `O_1` (disks).
-    pub mark: bool,
-    /// Larger disk at the plate centre (disks).
-    pub center_disk: bool,
-    /// Marker dictionary.
-    pub dictionary: MarkerDictionary,
-    /// Marker id.
-    pub marker_id: u32,
-}
-
 /// `[world]`.
 #[derive(Debug, Clone, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -348,93 +325,6 @@ impl Default for InitialSection {
     }
 }
 
-impl TargetSection {
-    /// Check the values of `[target]` (`origin` names the file in messages).
-    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
-        let range = |key: &str, value: f64, ok: bool, expected: &str| {
-            if ok && value.is_finite() {
-                Ok(())
-            } else {
-                Err(ScenarioError::Range {
-                    origin: origin.to_string(),
-                    key: key.to_string(),
-                    value: value.to_string(),
-                    expected: expected.to_string(),
-                })
-            }
-        };
-        range(
-            "target.side_m",
-            self.side_m,
-            self.side_m > 0.01 && self.side_m <= 1.0,
-            "must be in (0.01, 1] metres",
-        )?;
-        range(
-            "target.radius_m",
-            self.radius_m,
-            self.radius_m > 0.0 && self.radius_m * 6.0 <= self.side_m,
-            "must be positive and at most side_m / 6",
-        )
-    }
-
-    /// What the stage is told: this design, never the camera.
-    pub fn prior(&self) -> crate::target::TargetPrior {
-        use crate::target::{DiskLayout, DiskPrior, MarkerPrior, TargetPrior};
-        match self.kind {
-            TargetKindName::Disks => TargetPrior::Disks(DiskPrior {
-                polarity: Some(self.polarity),
-                marked: Some(self.mark),
-                layout: Some(DiskLayout::square(self.radius_m / self.side_m)),
-            }),
-            TargetKindName::Marker => TargetPrior::Marker(MarkerPrior {
-                dictionary: Some(self.dictionary),
-                id: Some(self.marker_id),
-            }),
-        }
-    }
-}
-
-/// A target description file: a `[target]` table with the scenario's keys, checked as
-/// strictly.
-#[derive(Debug, Clone, Deserialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-struct TargetFile {
-    target: TargetSection,
-}
-
-/// The prior described by a TOML file holding a `[target]` table.
-pub fn target_file(path: &Path) -> Result<crate::target::TargetPrior, ScenarioError> {
-    let origin = path.display().to_string();
-    if !path.is_file() {
-        return Err(ScenarioError::TargetNotFound(origin));
-    }
-    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
-        path: origin.clone(),
-        source,
-    })?;
-    let file: TargetFile = toml::from_str(&text).map_err(|e| ScenarioError::Parse {
-        origin: origin.clone(),
-        message: toml_message(&text, &e),
-    })?;
-    file.target.validate(&origin)?;
-    Ok(file.target.prior())
-}
-
-impl Default for TargetSection {
-    fn default() -> Self {
-        Self {
-            kind: TargetKindName::Disks,
-            side_m: 0.2,
-            radius_m: 0.02,
-            polarity: Polarity::Dark,
-            mark: true,
-            center_disk: false,
-            dictionary: MarkerDictionary::AprilTag36h11,
-            marker_id: 0,
-        }
-    }
-}
-
 impl Default for WorldSection {
     fn default() -> Self {
         Self {
@@ -458,6 +348,96 @@ impl Default for RenderSection {
             uneven_light: 0.0,
         }
     }
+}
+
+/// Why a design gives no renderer target.
+#[derive(Debug, thiserror::Error)]
+pub enum TargetBuildError {
+    /// The design does not check.
+    #[error(transparent)]
+    Design(#[from] DesignError),
+    /// The marker's cells are not in OpenCV's dictionary.
+    #[error(transparent)]
+    Marker(#[from] MarkerError),
+}
+
+/// Check `design` for `purpose` as a scenario or target file does (`origin` names it in
+/// messages): [`TargetDesign::check`], and a marker id within its dictionary (OpenCV's).
+pub fn check_design(design: &TargetDesign, purpose: Purpose, origin: &str) -> Result<(), ScenarioError> {
+    design.check(purpose).map_err(|source| ScenarioError::Design {
+        origin: origin.to_string(),
+        source,
+    })?;
+    if let (TargetKindName::Marker, Some(id)) = (design.kind, design.marker_id) {
+        // A dictionary OpenCV cannot give is left to the renderer's own error.
+        if let Ok(size) = crate::bridge::aruco::dictionary_size(design.dictionary) {
+            if id as usize >= size {
+                return Err(ScenarioError::Range {
+                    origin: origin.to_string(),
+                    key: "target.marker_id".into(),
+                    value: id.to_string(),
+                    expected: format!("{} has {size} markers: ids 0 to {}", design.dictionary, size - 1),
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The renderer's (and the printer's) target for `design`: its points, features and, for
+/// a marker, the cells of OpenCV's dictionary.
+pub fn target_spec_for(design: &TargetDesign) -> Result<TargetSpec, TargetBuildError> {
+    let points = design.points_m()?;
+    let kind = match design.kind {
+        TargetKindName::Disks => TargetKind::Disks {
+            radius: design.radius_m,
+            polarity: design.made_polarity(),
+            mark: design.mark,
+            center_disk: design.center_disk,
+        },
+        TargetKindName::Marker => TargetKind::Marker {
+            bits: crate::bridge::aruco::marker_bits(design.dictionary, design.made_marker_id())?,
+        },
+    };
+    Ok(TargetSpec { points, kind })
+}
+
+/// A target description file: a `[target]` table with the scenario's keys, checked as
+/// strictly.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct TargetFile {
+    target: TargetDesign,
+}
+
+/// The design in TOML `text` holding a `[target]` table, checked for `purpose` (`origin`
+/// names it in messages).
+pub fn parse_target_design(text: &str, origin: &str, purpose: Purpose) -> Result<TargetDesign, ScenarioError> {
+    let file: TargetFile = toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        origin: origin.to_string(),
+        message: toml_message(text, &e),
+    })?;
+    check_design(&file.target, purpose, origin)?;
+    Ok(file.target)
+}
+
+/// The design in a TOML file holding a `[target]` table, checked for `purpose`.
+pub fn target_design_file(path: &Path, purpose: Purpose) -> Result<TargetDesign, ScenarioError> {
+    let origin = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        path: origin.clone(),
+        source,
+    })?;
+    parse_target_design(&text, &origin, purpose)
+}
+
+/// The prior described by a TOML file holding a `[target]` table (a target to find:
+/// `polarity = "auto"` allowed, an absent `marker_id` is any id).
+pub fn target_file(path: &Path) -> Result<crate::target::TargetPrior, ScenarioError> {
+    if !path.is_file() {
+        return Err(ScenarioError::TargetNotFound(path.display().to_string()));
+    }
+    Ok(target_design_file(path, Purpose::Find)?.prior())
 }
 
 /// A TOML error on one line: `line L, column C: <what>` and the dotted key it is about
@@ -662,7 +642,7 @@ impl Scenario {
             rv.norm() <= 180.0,
             "rotation angle must be at most 180 degrees",
         )?;
-        self.target.validate(origin)?;
+        check_design(&self.target, Purpose::Make, origin)?;
         range(
             "world.variation",
             self.world.variation,
@@ -829,11 +809,11 @@ impl Scenario {
             Vec3::new(0.0, 0.0, -d.distance_m),
         );
         let camera_from_world = camera_from_desired * world_from_desired.inverse();
-        let half = self.target.side_m / 2.0;
-        for (i, (x, y)) in [(-half, -half), (half, -half), (half, half), (-half, half)]
-            .iter()
-            .enumerate()
-        {
+        let points = self.target.points_m().map_err(|source| ScenarioError::Design {
+            origin: origin.to_string(),
+            source,
+        })?;
+        for (i, (x, y)) in points.iter().enumerate() {
             let depth = camera_from_world.transform_point(&Vec3::new(*x, *y, 0.0))[2];
             range(
                 "initial.position_m",
@@ -864,29 +844,24 @@ impl Scenario {
     }
 
     /// The target of `[target]` (a marker's cells come from OpenCV's dictionary).
-    pub fn target_spec(&self) -> Result<TargetSpec, MarkerError> {
-        let t = &self.target;
-        let kind = match t.kind {
-            TargetKindName::Disks => TargetKind::Disks {
-                radius: t.radius_m,
-                polarity: t.polarity,
-                mark: t.mark,
-                center_disk: t.center_disk,
-            },
-            TargetKindName::Marker => TargetKind::Marker {
-                bits: crate::bridge::aruco::marker_bits(t.dictionary, t.marker_id)?,
-            },
-        };
-        Ok(TargetSpec { side: t.side_m, kind })
+    pub fn target_spec(&self) -> Result<TargetSpec, TargetBuildError> {
+        target_spec_for(&self.target)
     }
 
-    /// What the pipeline is told about the target: its design, never the camera.
+    /// What the pipeline is told about the target: its design, never the camera (a
+    /// marker's id is the rendered one).
     pub fn target_prior(&self) -> crate::target::TargetPrior {
-        self.target.prior()
+        match self.target.prior() {
+            crate::target::TargetPrior::Marker(m) => crate::target::TargetPrior::Marker(crate::target::MarkerPrior {
+                id: Some(self.target.made_marker_id()),
+                ..m
+            }),
+            other => other,
+        }
     }
 
     /// The world of this scenario (the simulator's side).
-    pub fn world(&self) -> Result<World, MarkerError> {
+    pub fn world(&self) -> Result<World, TargetBuildError> {
         let spec = WorldSpec {
             layout: self.world.layout,
             clutter: self.render.clutter,
@@ -895,7 +870,7 @@ impl Scenario {
             desired_distance: self.desired.distance_m,
             desired_rotation: Vec3::from(self.desired.rotation_deg).map(f64::to_radians),
         };
-        Ok(World::build(&spec, self.target_spec()?, self.target.polarity))
+        Ok(World::build(&spec, self.target_spec()?, self.target.made_polarity()))
     }
 
     /// Controller parameters of `[controller]` and `[baseline]`.

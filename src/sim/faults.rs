@@ -257,14 +257,16 @@ impl FaultPlan {
                     let p = world.target_points_in_world[f.point.unwrap_or(1).clamp(1, 4) as usize - 1];
                     let radius = match &target.kind {
                         super::world::TargetKind::Disks { radius, .. } => *radius,
-                        super::world::TargetKind::Marker { .. } => 0.08 * target.side,
+                        super::world::TargetKind::Marker { .. } => 0.08 * target.shortest_side(),
                     };
                     let w = faulted_world.get_or_insert_with(|| world.clone());
                     w.add_occluder(p[0], p[1], 1.8 * radius, 0.01, 0.45);
                 }
                 FaultKind::OccludeTarget => {
                     let w = faulted_world.get_or_insert_with(|| world.clone());
-                    w.add_occluder(0.0, 0.0, 1.05 * target.plate_half(), 0.01, 0.45);
+                    let plate = target.plate();
+                    let half = plate.half.0.max(plate.half.1);
+                    w.add_occluder(plate.center.0, plate.center.1, 1.05 * half, 0.01, 0.45);
                 }
                 FaultKind::OccludeFamily => {
                     let w = faulted_world.get_or_insert_with(|| world.clone());

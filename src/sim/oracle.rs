@@ -170,14 +170,15 @@ pub fn target_unoccluded(world: &World, camera: &TrueCamera, camera_from_world: 
     let scene = super::render::raster::Scene::new(world, camera, camera_from_world);
     let k = camera.true_intrinsics();
     let (w, h) = (camera.width as f64, camera.height as f64);
-    let half = 0.98 * world.target.plate_half();
+    let plate = world.target.plate();
     let ring = match &world.target.kind {
         super::world::TargetKind::Disks { radius, .. } => 1.3 * radius,
-        super::world::TargetKind::Marker { .. } => 0.05 * world.target.side,
+        super::world::TargetKind::Marker { .. } => 0.05 * world.target.shortest_side(),
     };
-    let mut probes: Vec<Vec3> = [(-half, -half), (half, -half), (half, half), (-half, half)]
+    let ((cx, cy), (hx, hy)) = (plate.center, plate.half);
+    let mut probes: Vec<Vec3> = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
         .iter()
-        .map(|&(x, y)| Vec3::new(x, y, 0.0))
+        .map(|&(sx, sy)| Vec3::new(cx + 0.98 * sx * hx, cy + 0.98 * sy * hy, 0.0))
         .collect();
     for o in &world.target_points_in_world {
         for j in 0..8 {
@@ -330,15 +331,15 @@ mod tests {
                 desired_distance: 1.2,
                 desired_rotation: rotation,
             },
-            TargetSpec {
-                side: 0.2,
-                kind: TargetKind::Disks {
+            TargetSpec::square(
+                0.2,
+                TargetKind::Disks {
                     radius: 0.02,
                     polarity: Polarity::Dark,
                     mark: false,
                     center_disk: false,
                 },
-            },
+            ),
             Polarity::Dark,
         )
     }

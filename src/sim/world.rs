@@ -1,11 +1,12 @@
 //! The simulated world: the target plate and a scene of textured planar surfaces whose
 //! edges form families of parallel lines in several 3D directions.
 //!
-//! World frame `W` = target frame: origin at the target's centre, `x` right, `y` down,
-//! `z` into the plate (away from the desired camera). The target plane is `z = 0`.
-//! Target points `O_1..O_4` go around the square: `O_1 = (-s/2, -s/2)` (top-left seen from
-//! the desired camera), `O_2 = (s/2, -s/2)`, `O_3 = (s/2, s/2)`, `O_4 = (-s/2, s/2)`, so
-//! that `O_1O_2 || O_4O_3` and `O_1O_4 || O_2O_3` (servo-math §2.2(b)).
+//! World frame `W` = target frame: origin at the target's centre (the centroid of its four
+//! points), `x` right, `y` down, `z` into the plate (away from the desired camera). The
+//! target plane is `z = 0`. Target points `O_1..O_4` are the design's (`design`), clockwise
+//! as seen from the desired camera; for the square of side `s`, `O_1 = (-s/2, -s/2)`
+//! (top-left), `O_2 = (s/2, -s/2)`, `O_3 = (s/2, s/2)`, `O_4 = (-s/2, s/2)`, so that
+//! `O_1O_2 || O_4O_3` and `O_1O_4 || O_2O_3` (servo-math §2.2(b)).
 //!
 //! Layouts:
 //! * `alcove` (default): the plate hangs on the back wall of an alcove (floor with
@@ -14,6 +15,7 @@
 //!   coplanar: `x`, `y`, `z` and the roof diagonal.
 //! * `plate`: the plate alone in an empty sky (for tests of the renderer and the target stage).
 
+use crate::design::{CENTER_DISK_RADIUS_RATIO, MARK_FRACTION, MARK_RADIUS_RATIO};
 use crate::geometry::{so3, Pose, Vec3};
 use rand::{Rng, SeedableRng};
 
@@ -31,32 +33,58 @@ pub struct MarkerBits {
 /// What the four target points are.
 #[derive(Debug, Clone, PartialEq)]
 pub enum TargetKind {
-    /// Four disks at the corners of the square; their centres are `O_1..O_4`.
+    /// Four disks; their centres are `O_1..O_4`.
     Disks {
         /// Disk radius in metres.
         radius: f64,
         /// Disk/plate contrast.
         polarity: Polarity,
-        /// A small extra dot on the side `O_1 -> O_2`, at 35% from `O_1`, radius `0.4 r`, so
-        /// that the labels survive any in-plane rotation.
+        /// A small extra dot on the side `O_1 -> O_2`, at 35% from `O_1`, radius `0.4 r`
+        /// ([`MARK_FRACTION`], [`MARK_RADIUS_RATIO`]), so that the labels survive any
+        /// in-plane rotation.
         mark: bool,
-        /// A larger disk (radius `1.6 r`) at the plate's centre: clutter on the plate.
+        /// A larger disk (radius `1.6 r`, [`CENTER_DISK_RADIUS_RATIO`]) at the centroid of
+        /// `O_1..O_4`: clutter on the plate.
         center_disk: bool,
     },
-    /// A square fiducial marker; its outer black corners are `O_1..O_4`.
+    /// A square fiducial marker; its outer black corners are `O_1..O_4` (the points are
+    /// then a square centred on the origin, sides along the axes: [`TargetSpec::square`]).
     Marker {
         /// The marker's cells.
         bits: MarkerBits,
     },
 }
 
-/// The target: side length and kind.
+/// The target: where its four points are, and what they are.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetSpec {
-    /// Side of the square `O_1 O_2 O_3 O_4` in metres.
-    pub side: f64,
+    /// `O_1..O_4` on the plate, metres: `x` right, `y` down, clockwise as seen from the
+    /// front, centred on their centroid (a convex quadrilateral).
+    pub points: [(f64, f64); 4],
     /// Disks or marker.
     pub kind: TargetKind,
+}
+
+/// The rectangle of the plate carrying the target, sides along the plate's axes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlateRect {
+    /// Centre, plate coordinates, metres.
+    pub center: (f64, f64),
+    /// Half extents along `x` and `y`, metres.
+    pub half: (f64, f64),
+}
+
+impl PlateRect {
+    /// The four corners, clockwise from the top-left (as seen from the front).
+    pub fn corners(&self) -> [(f64, f64); 4] {
+        let ((cx, cy), (hx, hy)) = (self.center, self.half);
+        [
+            (cx - hx, cy - hy),
+            (cx + hx, cy - hy),
+            (cx + hx, cy + hy),
+            (cx - hx, cy + hy),
+        ]
+    }
 }
 
 /// Gray levels in `[0, 1]` (albedo, before lighting and sensor).
@@ -199,24 +227,102 @@ pub struct World {
     pub sky: Albedo,
 }
 
+/// The plate's margin around the dots: this many dot radii, or this fraction of the dots'
+/// smaller extent, whichever is larger.
+const PLATE_MARGIN_RADII: f64 = 2.5;
+/// See [`PLATE_MARGIN_RADII`].
+const PLATE_MARGIN_OF_EXTENT: f64 = 0.15;
+
 impl TargetSpec {
-    /// Half side of the plate that carries the target (features plus a margin).
-    pub fn plate_half(&self) -> f64 {
-        match &self.kind {
-            TargetKind::Disks { radius, .. } => self.side / 2.0 + (2.5 * radius).max(0.15 * self.side),
-            TargetKind::Marker { bits } => self.side / 2.0 * (1.0 + 2.0 / bits.cells as f64),
+    /// The points of the square of side `side`, centred: `O_1` top-left.
+    pub fn square(side: f64, kind: TargetKind) -> TargetSpec {
+        let h = side / 2.0;
+        TargetSpec {
+            points: [(-h, -h), (h, -h), (h, h), (-h, h)],
+            kind,
         }
+    }
+
+    /// The bounding box of the four points: `(x_min, y_min), (x_max, y_max)`.
+    fn bounds(&self) -> ((f64, f64), (f64, f64)) {
+        let p = &self.points;
+        let fold = |f: fn(f64, f64) -> f64, start: f64, k: fn(&(f64, f64)) -> f64| p.iter().map(k).fold(start, f);
+        (
+            (
+                fold(f64::min, f64::INFINITY, |q| q.0),
+                fold(f64::min, f64::INFINITY, |q| q.1),
+            ),
+            (
+                fold(f64::max, f64::NEG_INFINITY, |q| q.0),
+                fold(f64::max, f64::NEG_INFINITY, |q| q.1),
+            ),
+        )
+    }
+
+    /// The plate carrying the target: the points' bounding box plus a margin (dots: the
+    /// larger of 2.5 radii and 15% of the box's smaller extent; marker: one cell).
+    pub fn plate(&self) -> PlateRect {
+        let ((x0, y0), (x1, y1)) = self.bounds();
+        let center = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+        let (hx, hy) = ((x1 - x0) / 2.0, (y1 - y0) / 2.0);
+        let half = match &self.kind {
+            TargetKind::Disks { radius, .. } => {
+                let margin = (PLATE_MARGIN_RADII * radius).max(PLATE_MARGIN_OF_EXTENT * (x1 - x0).min(y1 - y0));
+                (hx + margin, hy + margin)
+            }
+            TargetKind::Marker { bits } => {
+                let grow = 1.0 + 2.0 / bits.cells as f64;
+                (hx * grow, hy * grow)
+            }
+        };
+        PlateRect { center, half }
     }
 
     /// The point `O_i` (`i` in `0..4`) in world coordinates.
     pub fn point(&self, i: usize) -> Vec3 {
-        let h = self.side / 2.0;
-        let (x, y) = [(-h, -h), (h, -h), (h, h), (-h, h)][i];
+        let (x, y) = self.points[i];
         Vec3::new(x, y, 0.0)
     }
 
-    /// Albedo of the plate at plate coordinates `(x, y)` (world `x`, `y`).
-    fn albedo(&self, x: f64, y: f64, plate: Albedo, ink: Albedo) -> Albedo {
+    /// The shortest side of `O_1..O_4`, metres (a marker's side).
+    pub fn shortest_side(&self) -> f64 {
+        (0..4)
+            .map(|k| {
+                let (a, b) = (self.points[k], self.points[(k + 1) % 4]);
+                (b.0 - a.0).hypot(b.1 - a.1)
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// The features as circles `(x, y, radius)`: the dots, then the mark and the centre
+    /// disk when present. Empty for a marker.
+    pub fn disks(&self) -> Vec<(f64, f64, f64)> {
+        let TargetKind::Disks {
+            radius,
+            mark,
+            center_disk,
+            ..
+        } = &self.kind
+        else {
+            return Vec::new();
+        };
+        let mut out: Vec<(f64, f64, f64)> = self.points.iter().map(|&(x, y)| (x, y, *radius)).collect();
+        if *mark {
+            let (a, b) = (self.points[0], self.points[1]);
+            out.push((
+                a.0 + MARK_FRACTION * (b.0 - a.0),
+                a.1 + MARK_FRACTION * (b.1 - a.1),
+                MARK_RADIUS_RATIO * radius,
+            ));
+        }
+        if *center_disk {
+            out.push((0.0, 0.0, CENTER_DISK_RADIUS_RATIO * radius));
+        }
+        out
+    }
+
+    /// Whether plate point `(x, y)` is a feature (a disk, or a black cell of the marker).
+    pub fn is_feature(&self, x: f64, y: f64) -> bool {
         match &self.kind {
             TargetKind::Disks {
                 radius,
@@ -225,38 +331,43 @@ impl TargetSpec {
                 ..
             } => {
                 let r2 = radius * radius;
-                let h = self.side / 2.0;
-                let (dx, dy) = (x.abs() - h, y.abs() - h);
-                if dx * dx + dy * dy <= r2 {
-                    return ink;
+                if self
+                    .points
+                    .iter()
+                    .any(|&(px, py)| (x - px).powi(2) + (y - py).powi(2) <= r2)
+                {
+                    return true;
                 }
                 if *mark {
-                    let (mx, my) = (-h + 0.35 * self.side, -h);
-                    let mr = 0.4 * radius;
+                    let (a, b) = (self.points[0], self.points[1]);
+                    let (mx, my) = (a.0 + MARK_FRACTION * (b.0 - a.0), a.1 + MARK_FRACTION * (b.1 - a.1));
+                    let mr = MARK_RADIUS_RATIO * radius;
                     if (x - mx).powi(2) + (y - my).powi(2) <= mr * mr {
-                        return ink;
+                        return true;
                     }
                 }
-                if *center_disk && x * x + y * y <= (1.6 * radius).powi(2) {
-                    return ink;
-                }
-                plate
+                *center_disk && x * x + y * y <= (CENTER_DISK_RADIUS_RATIO * radius).powi(2)
             }
             TargetKind::Marker { bits } => {
-                let h = self.side / 2.0;
-                if x.abs() > h || y.abs() > h {
-                    return plate;
+                let ((x0, y0), (x1, y1)) = self.bounds();
+                if x < x0 || x > x1 || y < y0 || y > y1 {
+                    return false;
                 }
                 let n = bits.cells;
-                let cell = self.side / n as f64;
-                let c = (((x + h) / cell) as usize).min(n - 1);
-                let r = (((y + h) / cell) as usize).min(n - 1);
-                if bits.black[r * n + c] {
-                    ink
-                } else {
-                    plate
-                }
+                let (cw, ch) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
+                let c = (((x - x0) / cw) as usize).min(n - 1);
+                let r = (((y - y0) / ch) as usize).min(n - 1);
+                bits.black[r * n + c]
             }
+        }
+    }
+
+    /// Albedo of the plate at plate coordinates `(x, y)` (world `x`, `y`).
+    fn albedo(&self, x: f64, y: f64, plate: Albedo, ink: Albedo) -> Albedo {
+        if self.is_feature(x, y) {
+            ink
+        } else {
+            plate
         }
     }
 }
@@ -358,7 +469,8 @@ impl Surface {
                     *b
                 }
             }
-            Pattern::Target { spec, plate, ink } => spec.albedo(s1, s2, *plate, *ink),
+            // The plate's axes are the world's `x` and `y`; its centre may be off the origin.
+            Pattern::Target { spec, plate, ink } => spec.albedo(self.center[0] + s1, self.center[1] + s2, *plate, *ink),
         }
     }
 
@@ -476,12 +588,16 @@ impl World {
             Polarity::Dark => (jitter(0.9, 0.08) as Albedo, jitter(0.08, 0.6) as Albedo),
             Polarity::Light => (jitter(0.1, 0.6) as Albedo, jitter(0.92, 0.06) as Albedo),
         };
-        let plate_half = target.plate_half();
+        let plate_rect = target.plate();
+        // How far the plate reaches from the origin: right or left (the alcove is
+        // symmetric), down, up.
+        let ((cx, cy), (hx, hy)) = (plate_rect.center, plate_rect.half);
+        let (reach_x, reach_down, reach_up) = (cx.abs() + hx, cy + hy, hy - cy);
         let mut surfaces = vec![Surface {
             name: "target",
-            center: Vec3::zeros(),
+            center: Vec3::new(cx, cy, 0.0),
             axes: [Vec3::x(), Vec3::y()],
-            half: [plate_half, plate_half],
+            half: [hx, hy],
             pattern: Pattern::Target {
                 spec: target.clone(),
                 plate,
@@ -521,7 +637,7 @@ impl World {
         if spec.layout == Layout::Floor {
             let g = |x: f64| x as Albedo;
             let wall = g(jitter(0.6, 0.2));
-            let floor_y = jitter(plate_half + 0.015, 0.1);
+            let floor_y = jitter(reach_down + 0.015, 0.1);
             // Tiles laid at an angle to the wall: both tile edge directions leave the
             // target's plane, two off-plane families from one floor.
             let tiles = jitter(30f64.to_radians(), 0.3);
@@ -558,9 +674,9 @@ impl World {
             }
         }
         if spec.layout == Layout::Alcove {
-            let w = jitter(plate_half + 0.045, 0.15);
-            let floor = jitter(plate_half + 0.035, 0.15);
-            let ceil = jitter(plate_half + 0.035, 0.15);
+            let w = jitter(reach_x + 0.045, 0.15);
+            let floor = jitter(reach_down + 0.035, 0.15);
+            let ceil = jitter(reach_up + 0.035, 0.15);
             let depth = jitter(0.25, 0.2);
             let rise = jitter(0.06, 0.3);
             // The back wall sits 3 mm behind the plate.
@@ -780,15 +896,15 @@ mod tests {
     }
 
     fn disks() -> TargetSpec {
-        TargetSpec {
-            side: 0.2,
-            kind: TargetKind::Disks {
+        TargetSpec::square(
+            0.2,
+            TargetKind::Disks {
                 radius: 0.02,
                 polarity: Polarity::Dark,
                 mark: true,
                 center_disk: false,
             },
-        }
+        )
     }
 
     #[test]

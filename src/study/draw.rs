@@ -27,8 +27,8 @@ use super::StudyParams;
 use crate::closed_loop::Measure;
 use crate::control::NominalCalibration;
 use crate::geometry::{Mat3, Pose, Vec3};
-use crate::scenario::{Scenario, ScenarioError, TargetKindName};
-use crate::sim::world::{Layout, Polarity};
+use crate::scenario::{PolarityChoice, Scenario, ScenarioError, TargetKindName};
+use crate::sim::world::Layout;
 use crate::sim::{oracle, trajectory, TrueCamera, World};
 use rand::{Rng, SeedableRng};
 
@@ -246,9 +246,9 @@ impl Trial {
             TargetKindName::Disks
         };
         s.target.polarity = if self.polarity == "light" {
-            Polarity::Light
+            PolarityChoice::Light
         } else {
-            Polarity::Dark
+            PolarityChoice::Dark
         };
         let r = &mut s.render;
         r.noise_sigma = self.noise_sigma;
@@ -284,8 +284,7 @@ fn points_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) 
 /// The whole plate in the image (2 px in) and the features big enough to measure.
 fn plate_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
     let (w, h) = (camera.width as f64, camera.height as f64);
-    let half = world.target.plate_half();
-    let corners = [(-half, -half), (half, -half), (half, half), (-half, half)].map(|(x, y)| Vec3::new(x, y, 0.0));
+    let corners = world.target.plate().corners().map(|(x, y)| Vec3::new(x, y, 0.0));
     let inside = corners.iter().all(|c| {
         let m = camera_from_world.transform_point(c);
         m[2] > 0.1
@@ -298,7 +297,7 @@ fn plate_in_view(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -
         let z = camera_from_world.transform_point(o)[2];
         match &world.target.kind {
             crate::sim::world::TargetKind::Disks { radius, .. } => focal * radius / z >= 4.0,
-            crate::sim::world::TargetKind::Marker { .. } => focal * world.target.side / z >= 40.0,
+            crate::sim::world::TargetKind::Marker { .. } => focal * world.target.shortest_side() / z >= 40.0,
         }
     });
     inside && big_enough

@@ -30,90 +30,10 @@ use crate::geometry::conic::parallelogram_vanishing_line;
 use crate::geometry::homography::square_to_quad;
 use crate::geometry::{Mat3, PixelPoint, Vec3};
 
-pub use crate::design::{MarkerDictionary, Polarity};
-
-/// What the stage is told before it sees the desired image: nothing ([`TargetPrior::Auto`],
-/// the default), or what the person who made the target knows of it. Never the camera.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum TargetPrior {
-    /// Whatever the desired image shows: a printed `avs target` design, a fiducial marker
-    /// of any predefined dictionary, or four equal dots on a plane.
-    #[default]
-    Auto,
-    /// Four disks (dots) of one radius on a plane.
-    Disks(DiskPrior),
-    /// A square fiducial marker.
-    Marker(MarkerPrior),
-}
-
-/// What is known of a disk target; `None` fields are found from the desired image.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct DiskPrior {
-    /// Dark dots on a light plate, or light on dark; `None`: either.
-    pub polarity: Option<Polarity>,
-    /// Whether the `avs target` mark is printed; `None`: used if it is seen.
-    pub marked: Option<bool>,
-    /// Where the dots are on the plate and their radius; `None`: any convex quadrilateral.
-    pub layout: Option<DiskLayout>,
-}
-
-/// The dots' centres `O_1..O_4` on the plate (any unit, `x` right, `y` down, clockwise as
-/// seen from the front) and their radius in the same unit.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct DiskLayout {
-    /// `O_1..O_4` in the plate's plane.
-    pub corners: [(f64, f64); 4],
-    /// Dot radius.
-    pub radius: f64,
-}
-
-impl DiskLayout {
-    /// The printed square: side 1, centred, dots of radius `radius_over_side`.
-    pub fn square(radius_over_side: f64) -> DiskLayout {
-        DiskLayout {
-            corners: MODEL_CORNERS,
-            radius: radius_over_side,
-        }
-    }
-
-    /// Whether the four centres form a parallelogram (opposite sides parallel), to a
-    /// relative tolerance of 1e-9 of the layout's size.
-    pub fn is_parallelogram(&self) -> bool {
-        let c = self.corners;
-        let size = c
-            .iter()
-            .map(|p| p.0.abs().max(p.1.abs()))
-            .fold(0.0, f64::max)
-            .max(f64::MIN_POSITIVE);
-        // A parallelogram's diagonals bisect each other.
-        let (mx, my) = ((c[0].0 + c[2].0) - (c[1].0 + c[3].0), (c[0].1 + c[2].1) - (c[1].1 + c[3].1));
-        mx.hypot(my) < 1e-9 * size
-    }
-}
-
-/// What is known of a marker; `None` fields are found from the desired image.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct MarkerPrior {
-    /// The dictionary; `None`: every predefined one is tried.
-    pub dictionary: Option<MarkerDictionary>,
-    /// The marker's id; `None`: the one nearest the image centre.
-    pub id: Option<u32>,
-}
-
-impl TargetPrior {
-    /// The printed `avs target` disk design: dark marked dots, radius 0.1 of the side.
-    pub const PRINTED_DISKS: TargetPrior = TargetPrior::Disks(DiskPrior {
-        polarity: Some(Polarity::Dark),
-        marked: Some(true),
-        layout: Some(DiskLayout {
-            corners: MODEL_CORNERS,
-            radius: PRINTED_RADIUS_OVER_SIDE,
-        }),
-    });
-}
-
-/// The printed `avs target` disks' radius over the square's side.
-pub const PRINTED_RADIUS_OVER_SIDE: f64 = 0.1;
+pub use crate::design::{
+    DiskLayout, DiskPrior, MarkerDictionary, MarkerPrior, Polarity, TargetPrior, MARK_FRACTION, MARK_RADIUS_RATIO,
+    MODEL_CORNERS, PRINTED_RADIUS_OVER_SIDE,
+};
 
 /// What the desired image taught: the target as it looks there. Every later frame is
 /// detected and tracked against it, with no other prior: the plane maps the desired image
@@ -145,6 +65,8 @@ pub enum PlaneLine {
 }
 
 /// The target's kind, with what later frames are matched against.
+// One model per run, never moved in a loop: the dots' fits stay inline.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ModelKind {
     /// Four dots.
@@ -180,7 +102,11 @@ impl TargetModel {
     pub fn describe(&self) -> String {
         match &self.kind {
             ModelKind::Disks { polarity, marked, .. } => {
-                format!("4 {} dots{}", polarity_name(*polarity), if *marked { " (marked)" } else { "" })
+                format!(
+                    "4 {} dots{}",
+                    polarity_name(*polarity),
+                    if *marked { " (marked)" } else { "" }
+                )
             }
             ModelKind::Marker { dictionary, id, .. } => format!("marker {dictionary} id {id}"),
         }
@@ -217,14 +143,6 @@ pub fn polarity_name(p: Polarity) -> &'static str {
         Polarity::Light => "light",
     }
 }
-
-/// `O_1..O_4` in the target plane with side 1: `x` right, `y` down, centred.
-pub const MODEL_CORNERS: [(f64, f64); 4] = [(-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5)];
-
-/// Where the mark sits in the model plane: 35% of the way from `O_1` to `O_2`.
-pub const MARK_FRACTION: f64 = 0.35;
-/// Mark radius over disk radius.
-pub const MARK_RADIUS_RATIO: f64 = 0.4;
 
 /// Why a point is not measured in this frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

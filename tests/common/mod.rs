@@ -31,15 +31,15 @@ pub fn world(layout: Layout, seed: u64, variation: f64) -> World {
             desired_distance: 1.0,
             desired_rotation: Vec3::zeros(),
         },
-        TargetSpec {
-            side: SIDE,
-            kind: TargetKind::Disks {
+        TargetSpec::square(
+            SIDE,
+            TargetKind::Disks {
                 radius: RADIUS,
                 polarity: Polarity::Dark,
                 mark: true,
                 center_disk: true,
             },
-        },
+        ),
         Polarity::Dark,
     )
 }
