@@ -189,6 +189,47 @@ pub(crate) fn layout_consistency(
     conic_consistency(&predicted, covariances, log_scale_range, max_residual, max_shape).map(|s| (s, h))
 }
 
+/// The cyclic labellings `s` of four dots in convex order (label `k` is dot `(k + s) % 4`)
+/// under which they agree with `layout` within `tolerances`, with their scores, best
+/// first. A layout without symmetry has one labelling that fits; a rectangle two, a
+/// square four.
+pub(crate) fn layout_scores(
+    centers: &[PixelPoint; 4],
+    covariances: &[Matrix2<f64>; 4],
+    layout: &DiskLayout,
+    tolerances: ((f64, f64), f64, f64),
+) -> Vec<(usize, f64)> {
+    let mut scores: Vec<(usize, f64)> = (0..4)
+        .filter_map(|s| {
+            let shifted = |k: usize| (k + s) % 4;
+            layout_consistency(
+                &[0, 1, 2, 3].map(|k| centers[shifted(k)]),
+                &[0, 1, 2, 3].map(|k| covariances[shifted(k)]),
+                layout,
+                tolerances.0,
+                tolerances.1,
+                tolerances.2,
+            )
+            .map(|(score, _)| (s, score))
+        })
+        .collect();
+    scores.sort_by(|a, b| a.1.total_cmp(&b.1));
+    scores
+}
+
+/// The labellings of `scores` (best first) about as good as the best: those the layout's
+/// symmetry cannot tell apart.
+pub(crate) fn equally_good(scores: &[(usize, f64)]) -> Vec<usize> {
+    let Some(&(_, best)) = scores.first() else {
+        return Vec::new();
+    };
+    scores
+        .iter()
+        .filter(|(_, score)| *score <= EQUAL_SCORE_FACTOR * best + SCORE_FLOOR)
+        .map(|(s, _)| *s)
+        .collect()
+}
+
 /// [`conic_consistency`] against the taught dots: their desired-image conics carried by
 /// the homography of the desired points onto `centers` (in label order).
 fn model_consistency(
@@ -208,9 +249,9 @@ fn model_consistency(
 }
 
 /// Outline moments run through boundary pixel centres: a little small.
-const OUTLINE_TOLERANCES: ((f64, f64), f64, f64) = ((-0.9, 0.3), 0.3, 0.08);
+pub(crate) const OUTLINE_TOLERANCES: ((f64, f64), f64, f64) = ((-0.9, 0.3), 0.3, 0.08);
 /// Gray-level fits.
-const FIT_TOLERANCES: ((f64, f64), f64, f64) = ((-0.4, 0.6), 0.12, 0.04);
+pub(crate) const FIT_TOLERANCES: ((f64, f64), f64, f64) = ((-0.4, 0.6), 0.12, 0.04);
 /// Labellings whose score is within this factor of the best one's (plus
 /// [`SCORE_FLOOR`]) are equally good: the layout is symmetric for them.
 const EQUAL_SCORE_FACTOR: f64 = 2.0;

@@ -20,7 +20,10 @@
 //! taken, unless another, different set has dots at least [`EQUAL_PROMINENCE`] as large:
 //! then the image holds several equally good targets and the error lists them.
 
-use super::detect::{blobs, corrected_centers, mark_position, measure, order_convex, Blob};
+use super::detect::{
+    blobs, corrected_centers, equally_good, layout_scores, mark_position, measure, order_convex, Blob, FIT_TOLERANCES,
+    OUTLINE_TOLERANCES,
+};
 use super::marker::refine_corners;
 use super::moments::DiskFit;
 use super::{
@@ -258,8 +261,9 @@ fn quadruples(
                         continue;
                     };
                     let conics = order.map(|q| found[q].conic);
-                    if let Some(score) = outline_score(&conics, &order.map(|q| found[q].covariance), layout) {
-                        scored.push((score, order));
+                    if let Some((score, s)) = outline_score(&conics, &order.map(|q| found[q].covariance), layout) {
+                        // In the layout's order when there is one (its best labelling).
+                        scored.push((score, [0, 1, 2, 3].map(|k| order[(k + s) % 4])));
                     }
                 }
             }
@@ -296,24 +300,26 @@ fn quadruples(
         .collect()
 }
 
-/// The outline test: a score (lower is better) or `None`.
+/// The outline test: a score (lower is better) and, against a layout, the cyclic shift of
+/// the dots that fits it best; or `None`.
 fn outline_score(
     conics: &[Mat3; 4],
     covariances: &[nalgebra::Matrix2<f64>; 4],
     layout: Option<&DiskLayout>,
-) -> Option<f64> {
+) -> Option<(f64, usize)> {
     match layout {
         Some(layout) => {
             let centers = conics.map(|c| crate::geometry::conic::ellipse_from_conic(&c).map(|e| e.0));
             let centers = [centers[0]?, centers[1]?, centers[2]?, centers[3]?];
-            // Outline moments run through boundary pixel centres: a little small.
-            super::detect::layout_consistency(&centers, covariances, layout, (-0.9, 0.3), 0.3, 0.08).map(|(s, _)| s)
+            layout_scores(&centers, covariances, layout, OUTLINE_TOLERANCES)
+                .first()
+                .map(|&(s, score)| (score, s))
         }
         None => {
             let r = rectify(conics, Radii::Equal)?;
             let (shape, area) = (r.shape_rms, r.area_rms());
             (shape <= MAX_OUTLINE_SHAPE_RMS && area <= MAX_OUTLINE_AREA_RMS)
-                .then(|| (shape / MAX_SHAPE_RMS).powi(2) + (area / MAX_AREA_RMS).powi(2))
+                .then(|| ((shape / MAX_SHAPE_RMS).powi(2) + (area / MAX_AREA_RMS).powi(2), 0))
         }
     }
 }
@@ -321,15 +327,13 @@ fn outline_score(
 /// The strict test on the gray-level fits.
 fn fits_pass(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> bool {
     match layout {
-        Some(layout) => super::detect::layout_consistency(
+        Some(layout) => !layout_scores(
             &fits.map(|f| f.center),
             &fits.map(|f| f.covariance),
             layout,
-            (-0.4, 0.6),
-            0.12,
-            0.04,
+            FIT_TOLERANCES,
         )
-        .is_some(),
+        .is_empty(),
         None => {
             let Some(conics) = conics_of(fits) else { return false };
             rectify(&conics, Radii::Equal).is_some_and(|r| r.shape_rms <= MAX_SHAPE_RMS && r.area_rms() <= MAX_AREA_RMS)
@@ -425,27 +429,56 @@ fn label(
             fits = [fits[0], fits[3], fits[2], fits[1]];
         }
     }
+    // Against a layout, the labellings it allows (a layout without symmetry: one), the
+    // dots put in the best one's order (the layout's vanishing line needs it).
+    let mut allowed: Option<Vec<usize>> = None;
+    if let (Some(layout), None) = (prior.layout.as_ref(), points) {
+        let scores = layout_scores(
+            &fits.map(|f| f.center),
+            &fits.map(|f| f.covariance),
+            layout,
+            FIT_TOLERANCES,
+        );
+        let equal = equally_good(&scores);
+        if let Some(&best) = equal.first() {
+            fits = [0, 1, 2, 3].map(|k| fits[(k + best) % 4]);
+            allowed = Some(equal.iter().map(|s| (s + 4 - best) % 4).collect());
+        }
+    }
     let conics = conics_of(&fits).ok_or_else(|| TargetError::NothingFound("degenerate dot ellipses".into()))?;
     let (plane, line_at) = plane_line(&conics, &fits, prior.layout.as_ref())?;
     let centers = fits.map(|f| f.center);
     let desired_line = line_at(&centers);
     let mut marked = false;
     if points.is_none() {
+        let allows = |s: usize| allowed.as_ref().is_none_or(|a| a.contains(&s));
         let shift = match prior.marked {
             Some(false) => None,
             _ => desired_line.and_then(|l| mark_position(image, &l, &fits, quad.polarity)),
         };
         let shift = match (shift, prior.marked) {
-            (Some(k), _) => {
+            (Some(k), _) if allows(k) => {
                 marked = true;
                 k
+            }
+            (Some(_), _) => {
+                return Err(TargetError::NothingFound(
+                    "four dots found but the mark is not on the side the layout puts it".into(),
+                ))
             }
             (None, Some(true)) => {
                 return Err(TargetError::NothingFound(
                     "four dots found but not the mark the target is described with".into(),
                 ))
             }
-            (None, _) => least_rotation_shift(&centers, &canonical_reference()),
+            (None, _) => {
+                // Symmetric for these labellings: the one of least rotation from the image axes.
+                let s = least_rotation_shift(&centers, &canonical_reference());
+                match &allowed {
+                    Some(a) if !a.contains(&s) => a[0],
+                    _ => s,
+                }
+            }
         };
         fits = [0, 1, 2, 3].map(|k| fits[(k + shift) % 4]);
     }
