@@ -1025,4 +1025,141 @@ mod tests {
             assert!(e.contains(key), "expected '{key}' in: {e}");
         }
     }
+    /// The one-line message of parsing `MINIMAL` plus `target`.
+    fn target_error(target: &str) -> String {
+        Scenario::parse(&format!("{MINIMAL}[target]\n{target}"), "x")
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn every_layout_parses_to_its_points_and_renders_them() {
+        for (table, expected) in [
+            (
+                "side_m = 0.3\n",
+                [(-0.15, -0.15), (0.15, -0.15), (0.15, 0.15), (-0.15, 0.15)],
+            ),
+            (
+                "layout = \"rectangle\"\nwidth_m = 0.3\nheight_m = 0.2\n",
+                [(-0.15, -0.1), (0.15, -0.1), (0.15, 0.1), (-0.15, 0.1)],
+            ),
+            (
+                "layout = \"points\"\npoints_m = [[0, 0], [0.3, 0], [0.25, 0.2], [0.05, 0.2]]\nradius_m = 0.015\n",
+                [(-0.15, -0.1), (0.15, -0.1), (0.1, 0.1), (-0.1, 0.1)],
+            ),
+        ] {
+            let s =
+                Scenario::parse(&format!("{MINIMAL}[target]\n{table}"), "x").unwrap_or_else(|e| panic!("{table}: {e}"));
+            let world = s.world().unwrap();
+            for ((got, o), want) in s
+                .target
+                .points_m()
+                .unwrap()
+                .iter()
+                .zip(&world.target_points_in_world)
+                .zip(&expected)
+            {
+                assert!(
+                    (got.0 - want.0).abs() < 1e-15 && (got.1 - want.1).abs() < 1e-15,
+                    "{table}: {got:?}"
+                );
+                assert_eq!((o[0], o[1]), *got);
+            }
+        }
+        // The built-in marker: a square of its side, the rendered id told to the stage.
+        let s = Scenario::load("marker").unwrap();
+        assert_eq!(s.world().unwrap().target.shortest_side(), 0.18);
+        assert_eq!(
+            s.target_prior(),
+            crate::target::TargetPrior::Marker(crate::target::MarkerPrior {
+                dictionary: Some(MarkerDictionary::AprilTag36h11),
+                id: Some(7)
+            })
+        );
+    }
+
+    #[test]
+    fn target_design_errors_are_one_line_naming_the_key() {
+        let names: Vec<String> = MarkerDictionary::ALL.iter().map(|d| format!("`{d}`")).collect();
+        let unknown_dictionary = format!(
+            "x: line 7, column 14: key 'target.dictionary': unknown variant `aruco_3x3_50`, expected one of {}",
+            names.join(", ")
+        );
+        for (table, expected) in [
+            (
+                "layout = \"hexagon\"\n",
+                "x: line 6, column 10: key 'target.layout': unknown variant `hexagon`, expected one of `square`, `rectangle`, `points`",
+            ),
+            (
+                "layout = \"rectangle\"\nheight_m = 0.2\n",
+                "x: key 'target.width_m' is missing: layout \"rectangle\" needs width_m and height_m",
+            ),
+            (
+                "layout = \"points\"\npoints_m = [[0, 0], [0.2, 0], [0.2, 0.2]]\n",
+                "x: key 'target.points_m' = [[0, 0], [0.2, 0], [0.2, 0.2]]: must be four dot centres [[x, y], ...] in order O_1..O_4 (3 given)",
+            ),
+            (
+                "layout = \"points\"\npoints_m = [[0, 0], [0.2, 0], [0.05, 0.05], [0, 0.2]]\n",
+                "x: key 'target.points_m' = [[0, 0], [0.2, 0], [0.05, 0.05], [0, 0.2]]: not convex: the corner at O_3 points inwards (the dots must be the corners of a convex quadrilateral)",
+            ),
+            (
+                "layout = \"points\"\npoints_m = [[0, 0], [0.2, 0.2], [0.2, 0], [0, 0.2]]\n",
+                "x: key 'target.points_m' = [[0, 0], [0.2, 0.2], [0.2, 0], [0, 0.2]]: the sides O_1O_2 and O_3O_4 cross (self-intersecting): give the centres in order around the quadrilateral",
+            ),
+            (
+                "polarity = \"auto\"\n",
+                "x: key 'target.polarity' = \"auto\": a target to render or print needs \"dark\" or \"light\" (\"auto\" is for a target to find)",
+            ),
+            ("kind = \"marker\"\ndictionary = \"aruco_3x3_50\"\n", &unknown_dictionary),
+            (
+                "kind = \"marker\"\ndictionary = \"aruco_4x4_50\"\nmarker_id = 50\n",
+                "x: key 'target.marker_id' = 50: aruco_4x4_50 has 50 markers: ids 0 to 49",
+            ),
+            (
+                "side_m = 0.2\nwidth_m = 0.3\n",
+                "x: key 'target.width_m' is not used: layout \"square\" takes side_m",
+            ),
+            (
+                "kind = \"marker\"\nlayout = \"rectangle\"\n",
+                "x: key 'target.layout' = \"rectangle\": a marker is square: give its side as side_m",
+            ),
+            ("radius_m = 0.04\n", "x: key 'target.radius_m' = 0.04: must be positive and at most side_m / 6"),
+        ] {
+            assert_eq!(target_error(table), expected, "{table}");
+        }
+    }
+
+    #[test]
+    fn a_target_file_describes_a_target_to_find() {
+        let find = |table: &str| parse_target_design(&format!("[target]\n{table}"), "t.toml", Purpose::Find);
+        // `auto` polarity: either; no marker id: any.
+        let d = find("layout = \"rectangle\"\nwidth_m = 0.3\nheight_m = 0.2\npolarity = \"auto\"\n").unwrap();
+        let crate::target::TargetPrior::Disks(p) = d.prior() else {
+            panic!("dots")
+        };
+        assert_eq!(p.polarity, None);
+        assert_eq!(
+            p.layout.unwrap().corners,
+            [(-0.15, -0.1), (0.15, -0.1), (0.15, 0.1), (-0.15, 0.1)]
+        );
+        let m = find("kind = \"marker\"\ndictionary = \"aruco_5x5_100\"\n").unwrap();
+        assert_eq!(
+            m.prior(),
+            crate::target::TargetPrior::Marker(crate::target::MarkerPrior {
+                dictionary: Some(MarkerDictionary::Aruco5x5_100),
+                id: None
+            })
+        );
+        // Still as strict: an id beyond the dictionary, a key of no table.
+        let e = find("kind = \"marker\"\ndictionary = \"aruco_5x5_100\"\nmarker_id = 100\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "t.toml: key 'target.marker_id' = 100: aruco_5x5_100 has 100 markers: ids 0 to 99"
+        );
+        let e = find("sides = 4\n").unwrap_err().to_string();
+        assert!(
+            e.starts_with("t.toml: line 2, column 1: key 'target.sides': unknown field `sides`"),
+            "{e}"
+        );
+    }
 }
