@@ -24,12 +24,17 @@ fn col(header: &[String], name: &str) -> usize {
 
 /// A short rendered sequence (noise-free unless `noise`), written by `avs render`.
 fn render(dir: &Path, noise: f64) -> PathBuf {
+    render_with(dir, noise, 1.0, "")
+}
+
+/// [`render`] of `duration_s` seconds with more scenario tables (`extra`, e.g. a `[target]`).
+fn render_with(dir: &Path, noise: f64, duration_s: f64, extra: &str) -> PathBuf {
     let scenario = dir.join("short.toml");
     std::fs::write(
         &scenario,
         format!(
-            "name = \"short\"\nduration_s = 1\n[camera]\nwidth = 640\nheight = 480\na = [900.0, 0.0, 880.0, 330.0, 235.0]\n\
-             [initial]\nposition_m = [0.05, -0.04, -0.2]\nrotation_deg = [3, -6, 25]\n[render]\nnoise_sigma = {noise}\n"
+            "name = \"short\"\nduration_s = {duration_s}\n[camera]\nwidth = 640\nheight = 480\na = [900.0, 0.0, 880.0, 330.0, 235.0]\n\
+             [initial]\nposition_m = [0.05, -0.04, -0.2]\nrotation_deg = [3, -6, 25]\n[render]\nnoise_sigma = {noise}\n{extra}"
         ),
     )
     .unwrap();
@@ -116,6 +121,56 @@ fn process_on_rendered_frames_matches_the_truth() {
     assert!(valid >= rows.len() - 3, "{valid} valid of {}", rows.len());
     assert!(worst_point <= 0.05 && worst_theta <= 0.2 && worst_g33 <= 0.005);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The largest distance between `avs process`'s points (`out/signals.csv`) and the truth of
+/// the rendered sequence `seq`, px, and the number of frames.
+fn worst_point_error(out: &Path, seq: &Path) -> (f64, usize) {
+    let (h, rows) = read_csv(&out.join("signals.csv"));
+    let (th, truth) = read_csv(&seq.join("truth.csv"));
+    assert_eq!(rows.len(), truth.len());
+    let f = |r: &[String], i: usize| r[i].parse::<f64>().unwrap();
+    let mut worst: f64 = 0.0;
+    for (r, t) in rows.iter().zip(&truth) {
+        for k in 1..=4 {
+            let du = f(r, col(&h, &format!("u{k}"))) - f(t, col(&th, &format!("p{k}u")));
+            let dv = f(r, col(&h, &format!("v{k}"))) - f(t, col(&th, &format!("p{k}v")));
+            worst = worst.max(du.hypot(dv));
+        }
+    }
+    (worst, rows.len())
+}
+
+#[test]
+fn process_with_a_target_file_follows_any_layout() {
+    // Rendered with a definite design; the file describes it as found: polarity `auto`.
+    let quadrilateral =
+        "layout = \"points\"\npoints_m = [[0, 0], [0.24, 0.03], [0.21, 0.19], [0.02, 0.16]]\nradius_m = 0.018\n";
+    let rectangle = "layout = \"rectangle\"\nwidth_m = 0.26\nheight_m = 0.15\nradius_m = 0.02\nmark = false\n";
+    for (name, design, polarity) in [("points", quadrilateral, "light"), ("rectangle", rectangle, "dark")] {
+        let dir = temp_dir(&format!("process-design-{name}"));
+        let seq = render_with(
+            &dir,
+            0.0,
+            0.5,
+            &format!("[target]\n{design}polarity = \"{polarity}\"\n"),
+        );
+        let file = dir.join("target.toml");
+        std::fs::write(&file, format!("[target]\n{design}polarity = \"auto\"\n")).unwrap();
+        let out = dir.join("out");
+        let o = process(
+            &seq.join("desired.png"),
+            &seq,
+            &out,
+            &["--target", file.to_str().unwrap()],
+        );
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let (worst, frames) = worst_point_error(&out, &seq);
+        println!("{name} ({polarity}) through --target FILE.toml: worst point {worst:.4} px over {frames} frames");
+        // The stage's noise-free tolerance on the square (the test above): 0.05 px.
+        assert!(worst <= 0.05, "{name}: worst point {worst} px");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
 
 #[test]
@@ -282,5 +337,108 @@ fn target_writes_a_printable_page() {
     // 125 mm at 100 dpi is 492.1 px between centres.
     let side = det.points[0].distance(&det.points[1]);
     assert!((side - 125.0 / 25.4 * 100.0).abs() < 1.0, "side {side} px");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn target_prints_any_design_at_its_true_size() {
+    let dir = temp_dir("target-design");
+    let dpi = 100.0;
+    let px = |mm: f64| mm / 25.4 * dpi;
+    let print = |args: &[&str], path: &Path| {
+        let o = avs()
+            .args(["target", "--dpi", "100", "--out"])
+            .arg(path)
+            .args(args)
+            .output()
+            .unwrap();
+        no_panic(&o);
+        o
+    };
+    for (name, table, sides_mm) in [
+        (
+            "rectangle-light",
+            "layout = \"rectangle\"\nwidth_m = 0.12\nheight_m = 0.08\nradius_m = 0.01\npolarity = \"light\"\n",
+            [120.0, 80.0, 120.0, 80.0],
+        ),
+        (
+            "points-dark",
+            "layout = \"points\"\npoints_m = [[0, 0], [0.12, 0.0], [0.14, 0.09], [0.01, 0.11]]\nradius_m = 0.01\ncenter_disk = true\n",
+            [120.0, (20f64.powi(2) + 90f64.powi(2)).sqrt(), (130f64.powi(2) + 20f64.powi(2)).sqrt(), (10f64.powi(2) + 110f64.powi(2)).sqrt()],
+        ),
+    ] {
+        let design = dir.join(format!("{name}.toml"));
+        std::fs::write(&design, format!("[target]\n{table}")).unwrap();
+        let page = dir.join(format!("{name}.png"));
+        let o = print(&["--design", design.to_str().unwrap()], &page);
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let img = image::open(&page).unwrap().to_luma8();
+        // Found told the file's design, and told nothing: the sides are the design's.
+        let prior = avs::scenario::target_file(&design).unwrap();
+        for prior in [prior, avs::target::TargetPrior::Auto] {
+            let found = avs::target::teach(&img, &prior, None, &avs::target::Params::default())
+                .unwrap_or_else(|e| panic!("{name}, {prior:?}: {e}"));
+            for k in 0..4 {
+                let side = found.points[k].distance(&found.points[(k + 1) % 4]);
+                assert!((side - px(sides_mm[k])).abs() < 1.0, "{name}: side {k} is {side:.2} px, not {:.2}", px(sides_mm[k]));
+            }
+        }
+    }
+    // A marker of another dictionary and id.
+    let page = dir.join("marker.png");
+    let o = print(&["--dictionary", "aruco_4x4_50", "--marker-id", "7"], &page);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&page).unwrap().to_luma8();
+    let found = avs::target::teach(
+        &img,
+        &avs::target::TargetPrior::Auto,
+        None,
+        &avs::target::Params::default(),
+    )
+    .unwrap();
+    assert_eq!(found.describe(), "marker aruco_4x4_50 id 7");
+    assert!((found.points[0].distance(&found.points[1]) - px(125.0)).abs() < 1.0);
+    // Refusals: one line each, naming what is wrong.
+    let big = dir.join("big.toml");
+    std::fs::write(
+        &big,
+        "[target]\nlayout = \"rectangle\"\nwidth_m = 0.3\nheight_m = 0.2\n",
+    )
+    .unwrap();
+    let auto = dir.join("auto.toml");
+    std::fs::write(&auto, "[target]\npolarity = \"auto\"\n").unwrap();
+    let dots = dir.join("rectangle-light.toml");
+    let out = dir.join("refused.png");
+    for (args, expected) in [
+        (
+            vec!["--design", big.to_str().unwrap()],
+            "the design does not fit on a4 paper: it is 340.0 x 240.0 mm",
+        ),
+        (
+            vec!["--design", auto.to_str().unwrap()],
+            "key 'target.polarity' = \"auto\"",
+        ),
+        (
+            vec!["--design", dots.to_str().unwrap(), "--marker-id", "3"],
+            "--marker-id and --dictionary are for markers; ",
+        ),
+        (
+            vec!["--design", dots.to_str().unwrap(), "--kind", "marker"],
+            "cannot be used with",
+        ),
+        (
+            vec!["--kind", "disks", "--marker-id", "3"],
+            "--marker-id and --dictionary are for markers, not --kind disks",
+        ),
+        (
+            vec!["--dictionary", "aruco_4x4_50", "--marker-id", "60"],
+            "key 'target.marker_id' = 60: aruco_4x4_50 has 50 markers: ids 0 to 49",
+        ),
+    ] {
+        let o = print(&args, &out);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(expected), "{args:?}: {err}");
+        assert!(!out.exists(), "{args:?}: nothing written");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

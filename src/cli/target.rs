@@ -72,7 +72,8 @@ pub fn run(args: &TargetArgs) -> anyhow::Result<()> {
     // zone: the whole plate), mm, relative to the design's centroid.
     let polarity = design.made_polarity();
     let plate = spec.plate();
-    let (lo, hi) = if polarity == Polarity::Light || design.kind == TargetKindName::Marker {
+    let whole_plate = polarity == Polarity::Light || design.kind == TargetKindName::Marker;
+    let (lo, hi) = if whole_plate {
         let ((cx, cy), (hx, hy)) = (plate.center, plate.half);
         ((cx - hx, cy - hy), (cx + hx, cy + hy))
     } else {
@@ -87,9 +88,10 @@ pub fn run(args: &TargetArgs) -> anyhow::Result<()> {
     let (room_w, room_h) = (paper_w - 2.0 * PAPER_MARGIN_MM, paper_h - 2.0 * PAPER_MARGIN_MM);
     if box_w > room_w || box_h + text_h > room_h {
         bail!(
-            "the design does not fit on {} paper: it is {box_w:.1} x {box_h:.1} mm and needs {:.1} mm more below it for the text, \
+            "the design does not fit on {} paper: it is {box_w:.1} x {box_h:.1} mm{} and needs {:.1} mm more below it for the text, \
              the page leaves {room_w:.1} x {room_h:.1} mm inside its {PAPER_MARGIN_MM} mm borders",
             args.paper,
+            if whole_plate { " with its plate" } else { "" },
             text_h
         );
     }
