@@ -378,9 +378,9 @@ fn target_prints_any_design_at_its_true_size() {
         for prior in [prior, avs::target::TargetPrior::Auto] {
             let found = avs::target::teach(&img, &prior, None, &avs::target::Params::default())
                 .unwrap_or_else(|e| panic!("{name}, {prior:?}: {e}"));
-            for k in 0..4 {
+            for (k, mm) in sides_mm.iter().enumerate() {
                 let side = found.points[k].distance(&found.points[(k + 1) % 4]);
-                assert!((side - px(sides_mm[k])).abs() < 1.0, "{name}: side {k} is {side:.2} px, not {:.2}", px(sides_mm[k]));
+                assert!((side - px(*mm)).abs() < 1.0, "{name}: side {k} is {side:.2} px, not {:.2}", px(*mm));
             }
         }
     }
