@@ -70,6 +70,12 @@ pub fn marker_bits(dictionary: MarkerDictionary, id: u32) -> Result<MarkerBits, 
     Ok(MarkerBits { cells, black })
 }
 
+/// How many markers the dictionary has (ids `0..size`).
+pub fn dictionary_size(dictionary: MarkerDictionary) -> Result<usize, CvError> {
+    let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;
+    Ok(dict.bytes_list().rows().max(0) as usize)
+}
+
 /// Cells per side of the dictionary's markers, one-cell black border included.
 pub fn marker_cells(dictionary: MarkerDictionary) -> Result<usize, CvError> {
     let dict = aruco::get_predefined_dictionary(dictionary_name(dictionary)).cv("get_predefined_dictionary")?;

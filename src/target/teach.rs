@@ -20,7 +20,10 @@
 //! taken, unless another, different set has dots at least [`EQUAL_PROMINENCE`] as large:
 //! then the image holds several equally good targets and the error lists them.
 
-use super::detect::{blobs, corrected_centers, mark_position, measure, order_convex, Blob};
+use super::detect::{
+    blobs, corrected_centers, equally_good, layout_scores, mark_position, measure, order_convex, Blob, FIT_TOLERANCES,
+    OUTLINE_TOLERANCES,
+};
 use super::marker::refine_corners;
 use super::moments::DiskFit;
 use super::{
@@ -276,8 +279,9 @@ fn quadruples(
                     if encloses_a_like_blob(&blobs, found, order) {
                         continue;
                     }
-                    if let Some(score) = outline_score(&blobs, layout) {
-                        scored.push((score, order));
+                    if let Some((score, s)) = outline_score(&blobs, layout) {
+                        // In the layout's order when there is one (its best labelling).
+                        scored.push((score, [0, 1, 2, 3].map(|k| order[(k + s) % 4])));
                     }
                 }
             }
@@ -369,19 +373,21 @@ fn areas_fit_a_plane(blobs: &[Blob; 4]) -> bool {
     ((predicted - s[3]) / mean).abs() <= MAX_AREA_PLANE_MISFIT
 }
 
-/// The outline test: a score (lower is better) or `None`.
-fn outline_score(blobs: &[Blob; 4], layout: Option<&DiskLayout>) -> Option<f64> {
+/// The outline test: a score (lower is better) and, against a layout, the cyclic shift of
+/// the dots that fits it best; or `None`.
+fn outline_score(blobs: &[Blob; 4], layout: Option<&DiskLayout>) -> Option<(f64, usize)> {
     match layout {
         Some(layout) => {
-            // Outline moments run through boundary pixel centres: a little small.
             let (centers, covariances) = (blobs.map(|b| b.center), blobs.map(|b| b.covariance));
-            super::detect::layout_consistency(&centers, &covariances, layout, (-0.9, 0.3), 0.3, 0.08).map(|(s, _)| s)
+            layout_scores(&centers, &covariances, layout, OUTLINE_TOLERANCES)
+                .first()
+                .map(|&(s, score)| (score, s))
         }
         None => {
             let r = rectify(&blobs.map(|b| b.conic), Radii::Equal)?;
             let (shape, area) = (r.shape_rms, r.area_rms());
             (shape <= MAX_OUTLINE_SHAPE_RMS && area <= MAX_OUTLINE_AREA_RMS)
-                .then(|| (shape / MAX_SHAPE_RMS).powi(2) + (area / MAX_AREA_RMS).powi(2))
+                .then(|| ((shape / MAX_SHAPE_RMS).powi(2) + (area / MAX_AREA_RMS).powi(2), 0))
         }
     }
 }
@@ -464,15 +470,9 @@ fn side_clutter(image: &GrayImage, a: &DiskFit, b: &DiskFit) -> Option<f64> {
 /// (0 is exact).
 fn fits_score(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> Option<f64> {
     match layout {
-        Some(layout) => super::detect::layout_consistency(
-            &fits.map(|f| f.center),
-            &fits.map(|f| f.covariance),
-            layout,
-            (-0.4, 0.6),
-            0.12,
-            0.04,
-        )
-        .map(|(score, _)| score.sqrt()),
+        Some(layout) => layout_scores(&fits.map(|f| f.center), &fits.map(|f| f.covariance), layout, FIT_TOLERANCES)
+            .first()
+            .map(|&(_, score)| score.sqrt()),
         None => {
             let r = rectify(&conics_of(fits)?, Radii::Equal)?;
             (r.shape_rms <= MAX_SHAPE_RMS && r.area_rms() <= MAX_AREA_RMS).then(|| r.shape_rms.hypot(r.area_rms()))
@@ -596,6 +596,19 @@ fn label(
             fits = [fits[0], fits[3], fits[2], fits[1]];
         }
     }
+    // Against a layout, the labellings it allows (a layout without symmetry: one), the
+    // dots put in the best one's order (the layout's vanishing line needs it).
+    let mut allowed: Option<Vec<usize>> = None;
+    let mut mark = quad.mark;
+    if let (Some(layout), None) = (prior.layout.as_ref(), points) {
+        let scores = layout_scores(&fits.map(|f| f.center), &fits.map(|f| f.covariance), layout, FIT_TOLERANCES);
+        let equal = equally_good(&scores);
+        if let Some(&best) = equal.first() {
+            fits = [0, 1, 2, 3].map(|k| fits[(k + best) % 4]);
+            mark = mark.map(|m| (m + 4 - best) % 4);
+            allowed = Some(equal.iter().map(|s| (s + 4 - best) % 4).collect());
+        }
+    }
     let conics = conics_of(&fits).ok_or_else(|| TargetError::NothingFound("degenerate dot ellipses".into()))?;
     let (plane, line_at) = plane_line(&conics, &fits, prior.layout.as_ref())?;
     let centers = fits.map(|f| f.center);
@@ -603,19 +616,32 @@ fn label(
     if points.is_none() {
         let shift = match prior.marked {
             Some(false) => None,
-            _ => quad.mark,
+            _ => mark,
         };
+        let allows = |s: usize| allowed.as_ref().is_none_or(|a| a.contains(&s));
         let shift = match (shift, prior.marked) {
-            (Some(k), _) => {
+            (Some(k), _) if allows(k) => {
                 marked = true;
                 k
+            }
+            (Some(_), _) => {
+                return Err(TargetError::NothingFound(
+                    "four dots found but the mark is not on the side the layout puts it".into(),
+                ))
             }
             (None, Some(true)) => {
                 return Err(TargetError::NothingFound(
                     "four dots found but not the mark the target is described with".into(),
                 ))
             }
-            (None, _) => least_rotation_shift(&centers, &canonical_reference()),
+            (None, _) => {
+                // Symmetric for these labellings: the one of least rotation from the image axes.
+                let s = least_rotation_shift(&centers, &canonical_reference());
+                match &allowed {
+                    Some(a) if !a.contains(&s) => a[0],
+                    _ => s,
+                }
+            }
         };
         fits = [0, 1, 2, 3].map(|k| fits[(k + shift) % 4]);
     }

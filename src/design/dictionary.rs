@@ -1,16 +1,4 @@
-//! What a target looks like, as whoever made it knows it: the vocabulary shared by the
-//! scenario files, the renderer, the printer (`avs target`) and the command line. No
-//! OpenCV and no camera here.
-
-/// Dark features on a light plate, or light features on a dark plate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Polarity {
-    /// Dark features on a light plate.
-    Dark,
-    /// Light features on a dark plate.
-    Light,
-}
+//! The predefined marker dictionaries, by name.
 
 /// The square fiducial dictionaries predefined in OpenCV 4.6's `aruco` module (names as
 /// in the scenario files; `DICT_...` is OpenCV's).
