@@ -15,16 +15,18 @@
 //! Monte-Carlo study of the closed loop (`avs bench`); [`overlay`] describes an
 //! annotated frame. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight
 //! edges), [`sim`] (true camera, world, oracle, renderer: the only place that knows the
-//! true intrinsics), [`scenario`] (TOML files) and [`bridge`] (OpenCV, kept at the edge:
-//! line and blob detection, image and video I/O, drawing).
+//! true intrinsics), [`scenario`] (TOML files), [`camera`] (reading a camera that may fail:
+//! retries, reopening, giving up) and [`bridge`] (OpenCV, kept at the edge: line and blob
+//! detection, image and video I/O, drawing).
 
 // `!(x > limit)` is written on purpose throughout: a NaN must fail every check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bridge;
+pub mod camera;
 pub mod closed_loop;
-pub mod design;
 pub mod control;
+pub mod design;
 pub mod edge;
 pub mod geometry;
 pub mod overlay;

@@ -2,6 +2,7 @@
 //! or cameras (`videoio`), always delivered as 8-bit gray.
 
 use super::{CvContext, CvError};
+use crate::camera::{FrameSource, Read};
 use image::GrayImage;
 use opencv::core::{Mat, CV_16U, CV_8U};
 use opencv::prelude::*;
@@ -166,17 +167,189 @@ impl VideoFrames {
 
     /// The next frame as gray, `None` at the end.
     pub fn next_gray(&mut self) -> Result<Option<GrayImage>, CvError> {
+        match self.read_frame()? {
+            Grabbed::Frame(img) => Ok(Some(img)),
+            Grabbed::Nothing | Grabbed::Empty => Ok(None),
+        }
+    }
+
+    /// The next frame, or which kind of nothing came instead.
+    pub fn read_frame(&mut self) -> Result<Grabbed, CvError> {
         let mut m = Mat::default();
         let ok = self.capture.read(&mut m).cv("read video frame")?;
-        if !ok || m.empty() {
-            return Ok(None);
+        if !ok {
+            return Ok(Grabbed::Nothing);
         }
-        gray_from_mat(&m).map(Some)
+        if m.empty() {
+            return Ok(Grabbed::Empty);
+        }
+        gray_from_mat(&m).map(Grabbed::Frame)
+    }
+
+    /// Go to frame `index` (0-based) of a file, so that the next read gives it.
+    pub fn seek(&mut self, index: usize) -> Result<(), CvError> {
+        let ok = self
+            .capture
+            .set(videoio::CAP_PROP_POS_FRAMES, index as f64)
+            .cv("seek video")?;
+        let at = self.capture.get(videoio::CAP_PROP_POS_FRAMES).cv("seek video")?;
+        if !ok || at.round() != index as f64 {
+            return Err(CvError {
+                context: "seek video",
+                source: opencv::Error::new(opencv::core::StsError, format!("cannot go to frame {index}")),
+            });
+        }
+        Ok(())
+    }
+
+    /// Whether the position is at or past the frame count the source reports (false when
+    /// it reports none, as a live stream).
+    pub fn at_reported_end(&self) -> bool {
+        let count = self.capture.get(videoio::CAP_PROP_FRAME_COUNT).unwrap_or(0.0);
+        let at = self.capture.get(videoio::CAP_PROP_POS_FRAMES).unwrap_or(0.0);
+        count > 0.0 && at >= count
     }
 
     /// Frames per second the source reports (0 if unknown).
     pub fn fps(&self) -> f64 {
         self.capture.get(videoio::CAP_PROP_FPS).unwrap_or(0.0)
+    }
+}
+
+/// What a read of a video or camera gave.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Grabbed {
+    /// A frame, as gray.
+    Frame(GrayImage),
+    /// OpenCV's read said no (the end of a file, or a camera or stream that gave nothing).
+    Nothing,
+    /// A read that succeeded with an empty image.
+    Empty,
+}
+
+/// What `avs live --camera` names.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Device {
+    /// A camera index: it never ends, a read that gives nothing is a failed read.
+    Camera(i32),
+    /// A video file on disk: a read that gives nothing is its end.
+    File(String),
+    /// A URL or anything else OpenCV opens (a stream): a read that gives nothing is a
+    /// failed read, unless the stream reports a frame count and it has been reached.
+    Stream(String),
+}
+
+impl Device {
+    /// `0` is a camera, an existing file is a file, anything else a stream.
+    pub fn parse(text: &str) -> Device {
+        match text.parse::<i32>() {
+            Ok(index) => Device::Camera(index),
+            Err(_) if Path::new(text).is_file() => Device::File(text.to_string()),
+            Err(_) => Device::Stream(text.to_string()),
+        }
+    }
+
+    fn open(&self) -> Result<VideoFrames, ReadError> {
+        match self {
+            Device::Camera(index) => VideoFrames::open_camera(*index),
+            Device::File(path) | Device::Stream(path) => VideoFrames::open_file(path),
+        }
+    }
+}
+
+/// A camera, video file or stream read with OpenCV, one frame at a time, as a
+/// [`FrameSource`]: failed reads are reported, not fatal, and [`FrameSource::reopen`]
+/// closes and opens the device again (a file at the frame it had reached).
+pub struct OpenCvSource {
+    device: Device,
+    name: String,
+    video: Option<VideoFrames>,
+    /// Frames delivered since the file was (re)started: where a reopen goes on.
+    delivered: usize,
+    looping: bool,
+}
+
+impl OpenCvSource {
+    /// Open `device` (an error if it does not open now); `looping`: a file starts over at
+    /// its end (a camera that never ends).
+    pub fn open(device: Device, looping: bool) -> Result<Self, ReadError> {
+        let video = device.open()?;
+        let name = match &device {
+            Device::Camera(index) => format!("camera {index}"),
+            Device::File(path) | Device::Stream(path) => path.clone(),
+        };
+        Ok(Self {
+            device,
+            name,
+            video: Some(video),
+            delivered: 0,
+            looping,
+        })
+    }
+
+    /// The frame rate the source reports (0 if unknown or closed).
+    pub fn fps(&self) -> f64 {
+        self.video.as_ref().map_or(0.0, VideoFrames::fps)
+    }
+
+    /// What a read that gave nothing means for this device.
+    fn nothing(&mut self) -> Read {
+        match &self.device {
+            Device::Camera(_) => Read::Failed("the camera delivered no frame".into()),
+            Device::File(_) if self.looping && self.delivered > 0 => self.start_over(),
+            Device::File(_) => Read::End,
+            Device::Stream(_) if self.video.as_ref().is_some_and(VideoFrames::at_reported_end) => Read::End,
+            Device::Stream(_) => Read::Failed("the stream delivered no frame".into()),
+        }
+    }
+
+    /// A looping file: open it again at its first frame and read that.
+    fn start_over(&mut self) -> Read {
+        self.delivered = 0;
+        self.video = None;
+        match self.device.open() {
+            Ok(video) => {
+                self.video = Some(video);
+                match self.read() {
+                    // An end right after the start: nothing to loop over.
+                    Read::End => Read::Failed("the file gave no frame after starting over".into()),
+                    other => other,
+                }
+            }
+            Err(e) => Read::Failed(format!("starting over: {e}")),
+        }
+    }
+}
+
+impl FrameSource for OpenCvSource {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn read(&mut self) -> Read {
+        let Some(video) = self.video.as_mut() else {
+            return Read::Failed(format!("{} is not open", self.name));
+        };
+        match video.read_frame() {
+            Ok(Grabbed::Frame(img)) => {
+                self.delivered += 1;
+                Read::Frame(img)
+            }
+            Ok(Grabbed::Empty) => Read::Failed("empty frame".into()),
+            Ok(Grabbed::Nothing) => self.nothing(),
+            Err(e) => Read::Failed(e.to_string()),
+        }
+    }
+
+    fn reopen(&mut self) -> Result<(), String> {
+        // Closed first: a camera must be released before it opens again.
+        self.video = None;
+        let mut video = self.device.open().map_err(|e| e.to_string())?;
+        if matches!(self.device, Device::File(_)) && self.delivered > 0 {
+            video.seek(self.delivered).map_err(|e| e.to_string())?;
+        }
+        self.video = Some(video);
+        Ok(())
     }
 }
 

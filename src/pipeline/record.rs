@@ -109,6 +109,29 @@ pub fn json_line(frame: usize, file: &str, signals: &Signals, command: &Command)
     v.to_string()
 }
 
+/// The JSON line of a frame that has no signals at all, with the keys of [`json_line`]:
+/// `status` (`no-frame`: the camera delivered nothing; `not-taught`: no desired view yet),
+/// `command` `hold` for `why`, a zero twist and every signal `null`.
+pub fn json_held(frame: usize, file: &str, status: &str, why: &str) -> String {
+    serde_json::json!({
+        "frame": frame,
+        "file": file,
+        "status": status,
+        "command": "hold",
+        "reason": why,
+        "twist": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        "signals": {
+            "points": null,
+            "theta_bar_deg": null,
+            "u_bar": null,
+            "alpha1": null,
+            "g33": null,
+            "e_v": null,
+        }
+    })
+    .to_string()
+}
+
 /// The JSON line of an unreadable frame.
 pub fn json_unreadable(frame: usize, file: &str, why: &str) -> String {
     serde_json::json!({
@@ -121,4 +144,42 @@ pub fn json_unreadable(frame: usize, file: &str, why: &str) -> String {
         "signals": null,
     })
     .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::PixelPoint;
+    use crate::signals::{Params, Signals, Status};
+
+    /// The keys of a JSON object and of its objects, as `a`, `a.b`, sorted.
+    fn keys(v: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
+        if let Some(map) = v.as_object() {
+            for (k, x) in map {
+                let key = format!("{prefix}{k}");
+                keys(x, &format!("{key}."), out);
+                out.push(key);
+            }
+        }
+        out.sort();
+    }
+
+    #[test]
+    fn a_held_line_has_the_keys_of_a_frame_line() {
+        let desired = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)].map(|(u, v)| PixelPoint::new(u, v));
+        let signals = Signals::unavailable(&desired, Status::NoTarget, &Params::default());
+        let line = json_line(3, "cam", &signals, &Command::hold("x"));
+        let held = json_held(3, "cam", "no-frame", "no frame (1 in a row): read failed; retrying");
+        let (a, b): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_str(&line).unwrap(),
+            serde_json::from_str(&held).unwrap(),
+        );
+        let (mut ka, mut kb) = (Vec::new(), Vec::new());
+        keys(&a, "", &mut ka);
+        keys(&b, "", &mut kb);
+        assert_eq!(ka, kb);
+        assert_eq!(b["status"], "no-frame");
+        assert_eq!(b["command"], "hold");
+        assert_eq!(b["twist"], serde_json::json!([0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+    }
 }
