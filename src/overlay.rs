@@ -33,6 +33,8 @@ pub struct Overlay {
     pub vanishing_points: Vec<(HomogeneousPixel, usize)>,
     /// The servo point and its desired position.
     pub servo: Option<(PixelPoint, PixelPoint)>,
+    /// Points clicked so far to pick the target, drawn as crosses numbered `1..4`.
+    pub clicks: Vec<PixelPoint>,
     /// Text lines, top left.
     pub text: Vec<String>,
     /// A guidance arrow from the image centre, in pixels (the commanded image motion).

@@ -73,6 +73,39 @@ pub fn annotate(frame: &GrayImage, overlay: &Overlay) -> Result<Mat, CvError> {
             2,
         )?;
     }
+    // Clicked points: yellow crosses outlined in black (visible on dark and light dots).
+    let yellow = bgr((250, 220, 0));
+    for (k, c) in overlay.clicks.iter().enumerate() {
+        let s = 10.0;
+        for (color, thickness) in [(Scalar::all(0.0), 4), (yellow, 2)] {
+            line(
+                &mut img,
+                &PixelPoint::new(c.u - s, c.v),
+                &PixelPoint::new(c.u + s, c.v),
+                color,
+                thickness,
+            )?;
+            line(
+                &mut img,
+                &PixelPoint::new(c.u, c.v - s),
+                &PixelPoint::new(c.u, c.v + s),
+                color,
+                thickness,
+            )?;
+            imgproc::put_text(
+                &mut img,
+                &format!("{}", k + 1),
+                Point::new(c.u as i32 + 8, c.v as i32 + 22),
+                imgproc::FONT_HERSHEY_SIMPLEX,
+                0.6,
+                color,
+                thickness,
+                imgproc::LINE_AA,
+                false,
+            )
+            .cv("draw click")?;
+        }
+    }
     for (p, label, measured) in &overlay.points {
         let c = if *measured { green } else { red };
         imgproc::circle(&mut img, pt(p), 8 * 16, c, 2, imgproc::LINE_AA, 4).cv("draw point")?;
