@@ -86,7 +86,10 @@ impl DiskLayout {
             .fold(0.0, f64::max)
             .max(f64::MIN_POSITIVE);
         // A parallelogram's diagonals bisect each other.
-        let (mx, my) = ((c[0].0 + c[2].0) - (c[1].0 + c[3].0), (c[0].1 + c[2].1) - (c[1].1 + c[3].1));
+        let (mx, my) = (
+            (c[0].0 + c[2].0) - (c[1].0 + c[3].0),
+            (c[0].1 + c[2].1) - (c[1].1 + c[3].1),
+        );
         mx.hypot(my) < 1e-9 * size
     }
 }
@@ -145,6 +148,8 @@ pub enum PlaneLine {
 }
 
 /// The target's kind, with what later frames are matched against.
+// One model per taught view, never in bulk: the dots' fits kept inline are not worth a box.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ModelKind {
     /// Four dots.
@@ -180,7 +185,11 @@ impl TargetModel {
     pub fn describe(&self) -> String {
         match &self.kind {
             ModelKind::Disks { polarity, marked, .. } => {
-                format!("4 {} dots{}", polarity_name(*polarity), if *marked { " (marked)" } else { "" })
+                format!(
+                    "4 {} dots{}",
+                    polarity_name(*polarity),
+                    if *marked { " (marked)" } else { "" }
+                )
             }
             ModelKind::Marker { dictionary, id, .. } => format!("marker {dictionary} id {id}"),
         }
