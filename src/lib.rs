@@ -16,13 +16,15 @@
 //! annotated frame. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight
 //! edges), [`sim`] (true camera, world, oracle, renderer: the only place that knows the
 //! true intrinsics), [`design`] (a target's design, shared by the scenario files, the
-//! renderer, the printer and the command line), [`scenario`] (TOML files) and [`bridge`]
-//! (OpenCV, kept at the edge: line and blob detection, image and video I/O, drawing).
+//! renderer, the printer and the command line), [`scenario`] (TOML files), [`camera`]
+//! (reading a camera that may fail: retries, reopening, giving up) and [`bridge`] (OpenCV,
+//! kept at the edge: line and blob detection, image and video I/O, drawing).
 
 // `!(x > limit)` is written on purpose throughout: a NaN must fail every check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bridge;
+pub mod camera;
 pub mod closed_loop;
 pub mod control;
 pub mod design;
