@@ -31,13 +31,36 @@ pub type Vec3 = nalgebra::Vector3<f64>;
 pub type Mat3 = nalgebra::Matrix3<f64>;
 
 /// Eigenvalues of a 3x3 matrix, or `None` if it is not finite or the Schur iteration does
-/// not converge in 200 steps (nalgebra's unbounded `complex_eigenvalues` could spin).
+/// not converge in [`SCHUR_ITERATIONS`] steps (nalgebra's unbounded `complex_eigenvalues`
+/// could spin).
+///
+/// Three nearly equal eigenvalues (a matrix within about `1e-9` of a multiple of the
+/// identity, such as `R_bar` of two views of one pose) stall the shifted QR iteration: every
+/// shift is the same number. When it does not converge, the mean eigenvalue `tr M / 3` is
+/// taken out and the rest scaled to unit size, where the eigenvalues lie apart:
+/// `lambda = tr M / 3 + s lambda'` with `lambda'` those of `(M - tr M / 3 I) / s`.
 pub fn eigenvalues3(m: &Mat3) -> Option<nalgebra::Vector3<nalgebra::Complex<f64>>> {
     if !m.iter().all(|x| x.is_finite()) {
         return None;
     }
-    nalgebra::linalg::Schur::try_new(*m, 1e-15, 200).map(|s| s.complex_eigenvalues())
+    let schur =
+        |m: Mat3| nalgebra::linalg::Schur::try_new(m, SCHUR_EPS, SCHUR_ITERATIONS).map(|s| s.complex_eigenvalues());
+    if let Some(lambda) = schur(*m) {
+        return Some(lambda);
+    }
+    let mean = m.trace() / 3.0;
+    let rest = m - Mat3::identity() * mean;
+    let scale = rest.amax();
+    if !(scale > 0.0) {
+        return Some(nalgebra::Vector3::repeat(nalgebra::Complex::new(mean, 0.0)));
+    }
+    schur(rest / scale).map(|l| l.map(|x| x * scale + mean))
 }
+
+/// Convergence tolerance of [`eigenvalues3`]'s Schur iteration.
+const SCHUR_EPS: f64 = 1e-15;
+/// Iteration cap of [`eigenvalues3`]'s Schur iteration.
+pub const SCHUR_ITERATIONS: usize = 200;
 
 /// Singular values of a 3x3 matrix, or `None` if it is not finite or the SVD does not
 /// converge in 200 steps.
@@ -127,4 +150,44 @@ pub fn svd3(
         singular_values,
         v_t: compute_v.then(|| v.transpose()),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `R_bar` of an image against itself, as mode (a) measured it on a real photograph:
+    /// within 3e-9 of the identity. The plain Schur iteration does not converge on it.
+    #[test]
+    fn eigenvalues_of_a_matrix_next_to_the_identity() {
+        let m = Mat3::from_column_slice(&[
+            0.9999999999856557,
+            -2.2935223210217864e-11,
+            1.696152796556471e-11,
+            6.245671690254822e-10,
+            1.0000000002117169,
+            -1.3171969983530391e-10,
+            1.1384899837986505e-9,
+            3.220495910666677e-10,
+            0.9999999998026275,
+        ]);
+        assert!(
+            nalgebra::linalg::Schur::try_new(m, SCHUR_EPS, 2000).is_none(),
+            "the plain iteration converges now"
+        );
+        let lambda = eigenvalues3(&m).expect("eigenvalues");
+        let sum: nalgebra::Complex<f64> = lambda.iter().sum();
+        assert!((sum.re - m.trace()).abs() < 1e-12 && sum.im.abs() < 1e-12);
+        for l in lambda.iter() {
+            assert!((l.norm() - 1.0).abs() < 1e-8, "{l}");
+        }
+        let product = lambda[0] * lambda[1] * lambda[2];
+        assert!((product.re - m.determinant()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn eigenvalues_of_a_multiple_of_the_identity() {
+        let lambda = eigenvalues3(&(Mat3::identity() * 2.5)).expect("eigenvalues");
+        assert!(lambda.iter().all(|l| (l.re - 2.5).abs() < 1e-15 && l.im == 0.0));
+    }
 }
