@@ -16,7 +16,8 @@ fn bench_pipeline(c: &mut Criterion) {
         let redetect = params.vanishing.redetect_every;
         let scene = common::scene("default", size, redetect + 1);
         let label = &scene.label;
-        let (mut pipeline, _) = Pipeline::teach(&scene.desired, &scene.scenario.target_prior(), None, params).expect("taught");
+        let (mut pipeline, _) =
+            Pipeline::teach(&scene.desired, &scene.scenario.target_prior(), None, params).expect("taught");
         // Frame 0 detects, frame 1 is tracked: frame 2 is a steady tracking frame.
         let mut tracking = None;
         for (k, frame) in scene.frames.iter().enumerate().take(redetect) {

@@ -21,7 +21,9 @@ fn bench_target(c: &mut Criterion) {
             let [frame0, frame1, frame2] = [&scene.frames[0], &scene.frames[1], &scene.frames[2]];
             detect(frame0, &model, &Params::default(), None).expect("the target is in view");
             group.bench_function(format!("{label}/teach/{name}"), |b| {
-                b.iter(|| teach(&scene.desired, &scene.scenario.target_prior(), None, &Params::default()).expect("taught"))
+                b.iter(|| {
+                    teach(&scene.desired, &scene.scenario.target_prior(), None, &Params::default()).expect("taught")
+                })
             });
             group.bench_function(format!("{label}/detect/{name}"), |b| {
                 b.iter(|| detect(frame0, &model, &Params::default(), None).expect("found"))

@@ -15,7 +15,13 @@ fn bench_vanishing(c: &mut Criterion) {
     for size in common::SIZES {
         let scene = common::scene("default", size, 3);
         let label = &scene.label;
-        let model = teach(&scene.desired, &scene.scenario.target_prior(), None, &TargetParams::default()).expect("target");
+        let model = teach(
+            &scene.desired,
+            &scene.scenario.target_prior(),
+            None,
+            &TargetParams::default(),
+        )
+        .expect("target");
         let points: Vec<_> = scene
             .frames
             .iter()

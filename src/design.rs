@@ -85,7 +85,29 @@ impl MarkerDictionary {
     /// Every predefined dictionary, smallest first within a family: a marker of a smaller
     /// dictionary is also in the larger ones of its family (same codes, same ids), and the
     /// first one found names it.
-    pub const ALL: [MarkerDictionary; 21] = [MarkerDictionary::Aruco4x4_50, MarkerDictionary::Aruco4x4_100, MarkerDictionary::Aruco4x4_250, MarkerDictionary::Aruco4x4_1000, MarkerDictionary::Aruco5x5_50, MarkerDictionary::Aruco5x5_100, MarkerDictionary::Aruco5x5_250, MarkerDictionary::Aruco5x5_1000, MarkerDictionary::Aruco6x6_50, MarkerDictionary::Aruco6x6_100, MarkerDictionary::Aruco6x6_250, MarkerDictionary::Aruco6x6_1000, MarkerDictionary::Aruco7x7_50, MarkerDictionary::Aruco7x7_100, MarkerDictionary::Aruco7x7_250, MarkerDictionary::Aruco7x7_1000, MarkerDictionary::ArucoOriginal, MarkerDictionary::AprilTag16h5, MarkerDictionary::AprilTag25h9, MarkerDictionary::AprilTag36h10, MarkerDictionary::AprilTag36h11];
+    pub const ALL: [MarkerDictionary; 21] = [
+        MarkerDictionary::Aruco4x4_50,
+        MarkerDictionary::Aruco4x4_100,
+        MarkerDictionary::Aruco4x4_250,
+        MarkerDictionary::Aruco4x4_1000,
+        MarkerDictionary::Aruco5x5_50,
+        MarkerDictionary::Aruco5x5_100,
+        MarkerDictionary::Aruco5x5_250,
+        MarkerDictionary::Aruco5x5_1000,
+        MarkerDictionary::Aruco6x6_50,
+        MarkerDictionary::Aruco6x6_100,
+        MarkerDictionary::Aruco6x6_250,
+        MarkerDictionary::Aruco6x6_1000,
+        MarkerDictionary::Aruco7x7_50,
+        MarkerDictionary::Aruco7x7_100,
+        MarkerDictionary::Aruco7x7_250,
+        MarkerDictionary::Aruco7x7_1000,
+        MarkerDictionary::ArucoOriginal,
+        MarkerDictionary::AprilTag16h5,
+        MarkerDictionary::AprilTag25h9,
+        MarkerDictionary::AprilTag36h10,
+        MarkerDictionary::AprilTag36h11,
+    ];
 
     /// The name used in scenario files and on the command line (`apriltag_36h11`).
     pub fn name(self) -> &'static str {
@@ -145,7 +167,10 @@ mod tests {
             assert_eq!(json, format!("\"{}\"", d.name()));
             assert_eq!(serde_json::from_str::<MarkerDictionary>(&json).unwrap(), d);
         }
-        assert_eq!(MarkerDictionary::parse("DICT_APRILTAG_36h11"), Some(MarkerDictionary::AprilTag36h11));
+        assert_eq!(
+            MarkerDictionary::parse("DICT_APRILTAG_36h11"),
+            Some(MarkerDictionary::AprilTag36h11)
+        );
         assert_eq!(MarkerDictionary::parse("4x4_50"), Some(MarkerDictionary::Aruco4x4_50));
         assert_eq!(MarkerDictionary::parse("aruco_3x3_50"), None);
     }

@@ -271,7 +271,13 @@ fn target_writes_a_printable_page() {
     }
     // The printed disks are found by the target stage with no prior, the mark giving the labels.
     let page = image::open(dir.join("disks.png")).unwrap().to_luma8();
-    let det = avs::target::teach(&page, &avs::target::TargetPrior::Auto, None, &avs::target::Params::default()).unwrap();
+    let det = avs::target::teach(
+        &page,
+        &avs::target::TargetPrior::Auto,
+        None,
+        &avs::target::Params::default(),
+    )
+    .unwrap();
     assert_eq!(det.describe(), "4 dark dots (marked)");
     // 125 mm at 100 dpi is 492.1 px between centres.
     let side = det.points[0].distance(&det.points[1]);

@@ -221,7 +221,10 @@ fn rendered(seed: u64, render_params: RenderParams, title: &str) -> Rendered {
             .unwrap()
             .points;
         let params = vanishing::Params::default();
-        let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
+        let mut estimator = Estimator::new(
+            Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
+            params,
+        );
         let result = estimator.process(&image, Some(&p));
         let rotation = result.estimate.as_ref().map(|e| &e.rotation).map_err(|e| e.to_string());
         let s = compute(&p_star, Some(&p), rotation, &Params::default());

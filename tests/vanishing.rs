@@ -306,7 +306,10 @@ fn degenerate(layout: Layout) -> Result<(), VanishingError> {
         .unwrap()
         .points;
     let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
+    let mut estimator = Estimator::new(
+        Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
+        params,
+    );
     let result = estimator.process(&image, Some(&p));
     result.estimate.map(|_| ())
 }
@@ -400,8 +403,14 @@ fn tracking_follows_the_families_along_an_approach() {
         .unwrap()
         .points;
     let params = Params::default();
-    let mut estimator = Estimator::new(Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(), params);
-    let mut tracker = target::Tracker::new(target::teach(&desired, &model, None, &target::Params::default()).unwrap(), target::Params::default());
+    let mut estimator = Estimator::new(
+        Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
+        params,
+    );
+    let mut tracker = target::Tracker::new(
+        target::teach(&desired, &model, None, &target::Params::default()).unwrap(),
+        target::Params::default(),
+    );
     let (mut tracked, mut worst, mut labels) = (0, 0.0f64, None);
     for (k, step) in path.iter().enumerate() {
         let camera_from_desired = step.desired_from_camera.inverse();

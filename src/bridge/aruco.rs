@@ -1,9 +1,9 @@
 //! Marker dictionaries from OpenCV's `aruco` module.
 
 use super::{CvContext, CvError};
+use crate::design::MarkerDictionary;
 use crate::geometry::PixelPoint;
 use crate::sim::world::MarkerBits;
-use crate::design::MarkerDictionary;
 use image::GrayImage;
 use opencv::core::{Mat, MatTraitConst, Point2f, Vector};
 use opencv::{aruco, prelude::*};

@@ -5,8 +5,8 @@
 //! ring (its interior equals the local mean), but its outer boundary is still the disk's.
 
 use super::{CvContext, CvError};
-use crate::geometry::PixelPoint;
 use crate::design::Polarity;
+use crate::geometry::PixelPoint;
 use image::GrayImage;
 use nalgebra::Matrix2;
 use opencv::core::{Mat, Point, Vector};

@@ -98,7 +98,10 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
     let mut taught = match &args.desired {
         Some(path) => {
             let img = read_gray(path).map_err(|e| anyhow::anyhow!("desired image {e}"))?;
-            Some(teach(&img, &prior, args.choice.points(), args.controller).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+            Some(
+                teach(&img, &prior, args.choice.points(), args.controller)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+            )
         }
         None => None,
     };
@@ -198,13 +201,15 @@ pub fn run(args: &LiveArgs) -> anyhow::Result<()> {
             let key = highgui::wait_key(1).context("reading the keyboard")?;
             match key {
                 k if k == 'q' as i32 || k == 27 => break,
-                k if k == ' ' as i32 || k == 'd' as i32 => match teach(&frame, &prior, args.choice.points(), args.controller) {
-                    Ok(t) => {
-                        taught = Some(t);
-                        eprintln!("avs: desired view taught at frame {frame_index}");
+                k if k == ' ' as i32 || k == 'd' as i32 => {
+                    match teach(&frame, &prior, args.choice.points(), args.controller) {
+                        Ok(t) => {
+                            taught = Some(t);
+                            eprintln!("avs: desired view taught at frame {frame_index}");
+                        }
+                        Err(e) => eprintln!("avs: cannot teach this view: {e}"),
                     }
-                    Err(e) => eprintln!("avs: cannot teach this view: {e}"),
-                },
+                }
                 k if k == 'r' as i32 => {
                     if let Some(t) = &mut taught {
                         t.chain.reset();

@@ -56,17 +56,26 @@ const MAX_LINE_COEFFICIENT: f64 = 100.0;
 /// Normalization of the ellipse centres: centroid at the origin, RMS distance 1.
 fn normalization(centers: &[PixelPoint]) -> Option<Mat3> {
     let n = centers.len() as f64;
-    let (mu, mv) = centers
-        .iter()
-        .fold((0.0, 0.0), |a, c| (a.0 + c.u / n, a.1 + c.v / n));
+    let (mu, mv) = centers.iter().fold((0.0, 0.0), |a, c| (a.0 + c.u / n, a.1 + c.v / n));
     let spread = (centers
         .iter()
         .map(|c| (c.u - mu).powi(2) + (c.v - mv).powi(2))
         .sum::<f64>()
         / n)
         .sqrt();
-    (spread > 1e-9 && spread.is_finite())
-        .then(|| Mat3::new(1.0 / spread, 0.0, -mu / spread, 0.0, 1.0 / spread, -mv / spread, 0.0, 0.0, 1.0))
+    (spread > 1e-9 && spread.is_finite()).then(|| {
+        Mat3::new(
+            1.0 / spread,
+            0.0,
+            -mu / spread,
+            0.0,
+            1.0 / spread,
+            -mv / spread,
+            0.0,
+            0.0,
+            1.0,
+        )
+    })
 }
 
 /// Normalized shapes and areas of the conics rectified by the line `(a, b, 1)`.
@@ -99,7 +108,13 @@ fn shape_residuals(shapes: &[Matrix2<f64>]) -> Option<Vec<f64>> {
     Some(
         shapes
             .iter()
-            .flat_map(|s| [s[(0, 0)] - mean[(0, 0)], s[(0, 1)] - mean[(0, 1)], s[(1, 1)] - mean[(1, 1)]])
+            .flat_map(|s| {
+                [
+                    s[(0, 0)] - mean[(0, 0)],
+                    s[(0, 1)] - mean[(0, 1)],
+                    s[(1, 1)] - mean[(1, 1)],
+                ]
+            })
             .collect(),
     )
 }
@@ -220,7 +235,11 @@ pub fn rectify(conics: &[Mat3], radii: Radii) -> Option<Rectified> {
     // Back to pixels: a line maps as l_px = T^T l_centred.
     let line = t.transpose() * Vec3::new(x[0], x[1], 1.0);
     let line = line / line.norm();
-    let sign = if line.dot(&centers[0].to_homogeneous()) < 0.0 { -1.0 } else { 1.0 };
+    let sign = if line.dot(&centers[0].to_homogeneous()) < 0.0 {
+        -1.0
+    } else {
+        1.0
+    };
     Some(Rectified {
         vanishing_line: line * sign,
         shape_rms: (shape_c / n).sqrt(),
@@ -288,7 +307,11 @@ mod tests {
     fn tells_a_larger_circle_apart() {
         let h = camera_homography(Vec3::new(0.6, -0.3, 0.2), Vec3::new(0.0, 0.01, 0.55));
         let radii = [0.012, 0.012, 0.024, 0.012];
-        let conics: Vec<Mat3> = QUAD.iter().zip(radii).map(|(&c, r)| image_conic(&h, c, r).unwrap()).collect();
+        let conics: Vec<Mat3> = QUAD
+            .iter()
+            .zip(radii)
+            .map(|(&c, r)| image_conic(&h, c, r).unwrap())
+            .collect();
         let got = rectify(&conics, Radii::Any).unwrap();
         assert!(got.shape_rms < 1e-7);
         // Area ratio 4 against the three others.

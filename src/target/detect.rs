@@ -15,8 +15,8 @@
 
 use super::moments::{fit_disk, DiskFit};
 use super::{
-    least_rotation_shift, marker, DiskLayout, ModelKind, Params, PointQuality, Polarity,
-    TargetError, TargetModel, MARK_FRACTION, MARK_RADIUS_RATIO,
+    least_rotation_shift, marker, DiskLayout, ModelKind, Params, PointQuality, Polarity, TargetError, TargetModel,
+    MARK_FRACTION, MARK_RADIUS_RATIO,
 };
 use crate::bridge::blobs::{self, Outline, ThresholdParams};
 use crate::edge::bilinear;
@@ -56,9 +56,15 @@ pub fn detect(
         });
     }
     match &model.kind {
-        ModelKind::Disks { polarity, fits, marked } => {
-            detect_disks(image, model, fits, *polarity, *marked, params, reference.unwrap_or(&model.points))
-        }
+        ModelKind::Disks { polarity, fits, marked } => detect_disks(
+            image,
+            model,
+            fits,
+            *polarity,
+            *marked,
+            params,
+            reference.unwrap_or(&model.points),
+        ),
         ModelKind::Marker { dictionary, id, .. } => marker::detect_marker(image, *dictionary, *id),
     }
 }
@@ -177,8 +183,8 @@ pub(crate) fn layout_consistency(
     let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
     let h = square_to_quad(centers)? * square_to_quad(&plate)?.try_inverse()?;
     let mut predicted = [Matrix2::zeros(); 4];
-    for k in 0..4 {
-        predicted[k] = ellipse_from_conic(&crate::geometry::conic::image_conic(&h, layout.corners[k], layout.radius)?)?.1;
+    for (slot, corner) in predicted.iter_mut().zip(layout.corners) {
+        *slot = ellipse_from_conic(&crate::geometry::conic::image_conic(&h, corner, layout.radius)?)?.1;
     }
     conic_consistency(&predicted, covariances, log_scale_range, max_residual, max_shape).map(|s| (s, h))
 }
@@ -327,8 +333,14 @@ fn detect_disks(
         let scores: Vec<(usize, f64)> = (0..4)
             .filter_map(|s| {
                 let f = [0, 1, 2, 3].map(|k| fits[(k + s) % 4]);
-                model_consistency(model, desired, &f.map(|f| f.center), &f.map(|f| f.covariance), FIT_TOLERANCES)
-                    .map(|score| (s, score))
+                model_consistency(
+                    model,
+                    desired,
+                    &f.map(|f| f.center),
+                    &f.map(|f| f.covariance),
+                    FIT_TOLERANCES,
+                )
+                .map(|score| (s, score))
             })
             .collect();
         let Some(best) = scores.iter().map(|s| s.1).reduce(f64::min) else {
@@ -380,7 +392,12 @@ fn detect_disks(
 }
 
 /// Gray-level measurement of four blobs.
-pub(crate) fn measure(image: &GrayImage, cands: [Blob; 4], polarity: Polarity, params: &Params) -> Option<[DiskFit; 4]> {
+pub(crate) fn measure(
+    image: &GrayImage,
+    cands: [Blob; 4],
+    polarity: Polarity,
+    params: &Params,
+) -> Option<[DiskFit; 4]> {
     let mut out = [None; 4];
     for (o, c) in out.iter_mut().zip(cands) {
         *o = Some(fit_disk(image, c.center, &c.covariance, polarity, &params.fit).ok()?);
@@ -454,7 +471,11 @@ pub(crate) fn mark_position(image: &GrayImage, l: &Vec3, fits: &[DiskFit; 4], po
         Polarity::Dark => 1.0,
         Polarity::Light => -1.0,
     };
-    let l = if l.dot(&fits[0].center.to_homogeneous()) < 0.0 { -l } else { *l };
+    let l = if l.dot(&fits[0].center.to_homogeneous()) < 0.0 {
+        -l
+    } else {
+        *l
+    };
     let mut ink = [0.0; 4];
     for k in 0..4 {
         let (a, b) = (&fits[k], &fits[(k + 1) % 4]);
@@ -514,7 +535,10 @@ mod tests {
         for t in [0.0, 0.35, 0.5, 1.0] {
             let want = apply(&h, (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1))).unwrap();
             let got = along(pa, pb, t, &l).unwrap();
-            assert!((got.u - want.u).abs() < 1e-9 && (got.v - want.v).abs() < 1e-9, "{t}: {got:?} {want:?}");
+            assert!(
+                (got.u - want.u).abs() < 1e-9 && (got.v - want.v).abs() < 1e-9,
+                "{t}: {got:?} {want:?}"
+            );
         }
     }
 
