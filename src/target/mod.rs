@@ -86,7 +86,10 @@ impl DiskLayout {
             .fold(0.0, f64::max)
             .max(f64::MIN_POSITIVE);
         // A parallelogram's diagonals bisect each other.
-        let (mx, my) = ((c[0].0 + c[2].0) - (c[1].0 + c[3].0), (c[0].1 + c[2].1) - (c[1].1 + c[3].1));
+        let (mx, my) = (
+            (c[0].0 + c[2].0) - (c[1].0 + c[3].0),
+            (c[0].1 + c[2].1) - (c[1].1 + c[3].1),
+        );
         mx.hypot(my) < 1e-9 * size
     }
 }
@@ -123,6 +126,9 @@ pub const PRINTED_RADIUS_OVER_SIDE: f64 = 0.1;
 pub struct TargetModel {
     /// `O_1..O_4` in the desired image, labelled (projected dot centres, marker corners).
     pub points: [PixelPoint; 4],
+    /// How well each point was measured there (dot: contrast and ink area; marker corner:
+    /// edge contrast and edge samples of its two sides).
+    pub quality: [PointQuality; 4],
     /// The target plane's vanishing line in the desired image (pixels, unit), when known.
     pub vanishing_line: Option<Vec3>,
     /// Where `vanishing_line` comes from.
@@ -145,6 +151,8 @@ pub enum PlaneLine {
 }
 
 /// The target's kind, with what later frames are matched against.
+// One model per taught image, never held in bulk: the dots' fits stay inline.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum ModelKind {
     /// Four dots.
@@ -180,7 +188,11 @@ impl TargetModel {
     pub fn describe(&self) -> String {
         match &self.kind {
             ModelKind::Disks { polarity, marked, .. } => {
-                format!("4 {} dots{}", polarity_name(*polarity), if *marked { " (marked)" } else { "" })
+                format!(
+                    "4 {} dots{}",
+                    polarity_name(*polarity),
+                    if *marked { " (marked)" } else { "" }
+                )
             }
             ModelKind::Marker { dictionary, id, .. } => format!("marker {dictionary} id {id}"),
         }

@@ -81,7 +81,11 @@ pub fn teach(
     }
 }
 
-fn teach_auto(image: &GrayImage, points: Option<&[PixelPoint; 4]>, params: &Params) -> Result<TargetModel, TargetError> {
+fn teach_auto(
+    image: &GrayImage,
+    points: Option<&[PixelPoint; 4]>,
+    params: &Params,
+) -> Result<TargetModel, TargetError> {
     let any_disks = DiskPrior::default();
     if let Some(p) = points {
         // The points name four dots, or a marker's corners.
@@ -144,6 +148,10 @@ impl FoundDisks {
     fn into_model(self) -> TargetModel {
         TargetModel {
             points: self.points,
+            quality: self.fits.map(|f| super::PointQuality {
+                contrast: f.contrast,
+                support: f.area,
+            }),
             vanishing_line: self.vanishing_line,
             plane: self.plane,
             kind: ModelKind::Disks {
@@ -264,12 +272,18 @@ fn quadruples(
     scored.sort_by(|a, b| a.0.total_cmp(&b.0));
     if std::env::var_os("AVS_DEBUG_TEACH").is_some() {
         eprintln!("{polarity:?}: {n} blobs, {tried} quads, {} scored", scored.len());
-        for b in found { eprintln!("  blob ({:.1},{:.1}) area {:.1}", b.center.u, b.center.v, b.area); }
+        for b in found {
+            eprintln!("  blob ({:.1},{:.1}) area {:.1}", b.center.u, b.center.v, b.area);
+        }
         for (s, o) in scored.iter().take(20) {
             let c = o.map(|q| found[q].center);
             let fits = measure(image, o.map(|q| found[q]), polarity, params);
             let r = fits.and_then(|f| conics_of(&f)).and_then(|c| rectify(&c, Radii::Equal));
-            eprintln!("  {s:.3} {:?} fit: {:?}", c.map(|p| (p.u.round(), p.v.round())), r.map(|r| (r.shape_rms, r.area_rms())));
+            eprintln!(
+                "  {s:.3} {:?} fit: {:?}",
+                c.map(|p| (p.u.round(), p.v.round())),
+                r.map(|r| (r.shape_rms, r.area_rms()))
+            );
         }
     }
     scored
@@ -287,7 +301,11 @@ fn quadruples(
 }
 
 /// The outline test: a score (lower is better) or `None`.
-fn outline_score(conics: &[Mat3; 4], covariances: &[nalgebra::Matrix2<f64>; 4], layout: Option<&DiskLayout>) -> Option<f64> {
+fn outline_score(
+    conics: &[Mat3; 4],
+    covariances: &[nalgebra::Matrix2<f64>; 4],
+    layout: Option<&DiskLayout>,
+) -> Option<f64> {
     match layout {
         Some(layout) => {
             let centers = conics.map(|c| crate::geometry::conic::ellipse_from_conic(&c).map(|e| e.0));
@@ -403,7 +421,9 @@ fn label(
         let c = fits.map(|f| f.center);
         let cross = (c[1].u - c[0].u) * (c[2].v - c[1].v) - (c[1].v - c[0].v) * (c[2].u - c[1].u);
         if order_convex([0, 1, 2, 3], &c).is_none() && order_convex([0, 3, 2, 1], &c).is_none() {
-            return Err(TargetError::BadPoints("the four dots are not the corners of a convex quadrilateral, in order".into()));
+            return Err(TargetError::BadPoints(
+                "the four dots are not the corners of a convex quadrilateral, in order".into(),
+            ));
         }
         if cross < 0.0 {
             fits = [fits[0], fits[3], fits[2], fits[1]];
@@ -447,10 +467,14 @@ fn label(
 type LineAt = Box<dyn Fn(&[PixelPoint; 4]) -> Option<Vec3>>;
 
 /// How the plane's vanishing line follows from four labelled points of this image.
-fn plane_line(conics: &[Mat3; 4], fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> Result<(PlaneLine, LineAt), TargetError> {
+fn plane_line(
+    conics: &[Mat3; 4],
+    fits: &[DiskFit; 4],
+    layout: Option<&DiskLayout>,
+) -> Result<(PlaneLine, LineAt), TargetError> {
     if let Some(layout) = layout {
         if layout.is_parallelogram() {
-            return Ok((PlaneLine::Parallelogram, Box::new(|p| parallelogram_vanishing_line(p))));
+            return Ok((PlaneLine::Parallelogram, Box::new(parallelogram_vanishing_line)));
         }
         let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
         let plate_to_square = square_to_quad(&plate)
@@ -463,13 +487,14 @@ fn plane_line(conics: &[Mat3; 4], fits: &[DiskFit; 4], layout: Option<&DiskLayou
         };
         return Ok((PlaneLine::Layout, Box::new(line_at)));
     }
-    let rectified = rectify(conics, Radii::Equal).ok_or_else(|| TargetError::NothingFound("the dots do not rectify".into()))?;
+    let rectified =
+        rectify(conics, Radii::Equal).ok_or_else(|| TargetError::NothingFound("the dots do not rectify".into()))?;
     // A parallelogram's line explains the ellipses about as well as the best line: take
     // it (exact in every frame, no ellipse noise).
     let centers = fits.map(|f| f.center);
     if let Some(l) = parallelogram_vanishing_line(&centers) {
         if shape_rms_at(conics, &l).is_some_and(|s| s <= (2.0 * rectified.shape_rms).max(PARALLELOGRAM_SHAPE_FLOOR)) {
-            return Ok((PlaneLine::Parallelogram, Box::new(|p| parallelogram_vanishing_line(p))));
+            return Ok((PlaneLine::Parallelogram, Box::new(parallelogram_vanishing_line)));
         }
     }
     let line = rectified.vanishing_line;
@@ -507,7 +532,11 @@ fn scan_markers(image: &GrayImage, prior: &MarkerPrior) -> Result<Vec<SeenMarker
                     .all(|(a, b)| (a.u - b.u).hypot(a.v - b.v) < SAME_MARKER_PX)
             };
             if !seen.iter().any(same) {
-                seen.push(SeenMarker { dictionary, id, corners });
+                seen.push(SeenMarker {
+                    dictionary,
+                    id,
+                    corners,
+                });
             }
         }
     }
@@ -518,7 +547,10 @@ fn nearest_centre<'a>(image: &GrayImage, markers: &'a [SeenMarker]) -> Option<&'
     let (cu, cv) = (0.5 * (image.width() as f64 - 1.0), 0.5 * (image.height() as f64 - 1.0));
     markers.iter().min_by(|a, b| {
         let d = |m: &SeenMarker| {
-            let (u, v) = m.corners.iter().fold((0.0, 0.0), |s, p| (s.0 + p.u / 4.0, s.1 + p.v / 4.0));
+            let (u, v) = m
+                .corners
+                .iter()
+                .fold((0.0, 0.0), |s, p| (s.0 + p.u / 4.0, s.1 + p.v / 4.0));
             (u - cu).hypot(v - cv)
         };
         d(a).total_cmp(&d(b))
@@ -527,12 +559,13 @@ fn nearest_centre<'a>(image: &GrayImage, markers: &'a [SeenMarker]) -> Option<&'
 
 fn refined_marker(image: &GrayImage, m: &SeenMarker) -> Result<TargetModel, TargetError> {
     let cells = aruco::marker_cells(m.dictionary)?;
-    let (points, _) = refine_corners(image, &m.corners, cells).map_err(|e| TargetError::MarkerNotFound {
+    let (points, quality) = refine_corners(image, &m.corners, cells).map_err(|e| TargetError::MarkerNotFound {
         wanted: format!("marker {} id {}", m.dictionary, m.id),
         seen: format!("seen, but its edges cannot be measured: {e}"),
     })?;
     Ok(TargetModel {
         points,
+        quality,
         vanishing_line: parallelogram_vanishing_line(&points),
         plane: PlaneLine::Parallelogram,
         kind: ModelKind::Marker {
@@ -549,9 +582,15 @@ fn teach_marker(
     points: Option<&[PixelPoint; 4]>,
 ) -> Result<TargetModel, TargetError> {
     let seen = scan_markers(image, prior)?;
-    let wanted: Vec<SeenMarker> = seen.iter().copied().filter(|m| prior.id.is_none_or(|id| m.id == id)).collect();
+    let wanted: Vec<SeenMarker> = seen
+        .iter()
+        .copied()
+        .filter(|m| prior.id.is_none_or(|id| m.id == id))
+        .collect();
     let chosen = match points {
-        Some(p) => wanted.iter().min_by(|a, b| hint_distance(a, p).total_cmp(&hint_distance(b, p))),
+        Some(p) => wanted
+            .iter()
+            .min_by(|a, b| hint_distance(a, p).total_cmp(&hint_distance(b, p))),
         None => nearest_centre(image, &wanted),
     };
     let Some(chosen) = chosen else {
@@ -567,7 +606,12 @@ fn teach_marker(
 fn hint_distance(m: &SeenMarker, points: &[PixelPoint; 4]) -> f64 {
     points
         .iter()
-        .map(|p| m.corners.iter().map(|c| (c.u - p.u).hypot(c.v - p.v)).fold(f64::INFINITY, f64::min))
+        .map(|p| {
+            m.corners
+                .iter()
+                .map(|c| (c.u - p.u).hypot(c.v - p.v))
+                .fold(f64::INFINITY, f64::min)
+        })
         .sum()
 }
 
