@@ -9,14 +9,17 @@ use crate::pipeline::FrameOutput;
 /// A colour as `(r, g, b)`.
 pub type Rgb = (u8, u8, u8);
 
-/// Colours of the line families, in reference order (cycled).
-pub const FAMILY_COLORS: [Rgb; 6] = [
+/// Colours of the line families, in reference order (cycled; as many as the families a
+/// frame may hold by default).
+pub const FAMILY_COLORS: [Rgb; 8] = [
     (31, 119, 180),
     (255, 127, 14),
     (44, 160, 44),
     (214, 39, 40),
     (148, 103, 189),
     (23, 190, 207),
+    (227, 119, 194),
+    (188, 189, 34),
 ];
 
 /// One annotated frame.
@@ -33,8 +36,10 @@ pub struct Overlay {
     pub vanishing_points: Vec<(HomogeneousPixel, usize)>,
     /// The servo point and its desired position.
     pub servo: Option<(PixelPoint, PixelPoint)>,
-    /// Text lines, top left.
+    /// Text lines, top left, on a dark backing.
     pub text: Vec<String>,
+    /// Legend lines under the text, each with a swatch of its family's colour index.
+    pub legend: Vec<(String, usize)>,
     /// A guidance arrow from the image centre, in pixels (the commanded image motion).
     pub guidance: Option<(f64, f64)>,
     /// Whether the frame's signals are valid (green frame) or not (red).

@@ -118,24 +118,122 @@ pub fn annotate(frame: &GrayImage, overlay: &Overlay) -> Result<Mat, CvError> {
         0,
     )
     .cv("draw border")?;
-    for (k, text) in overlay.text.iter().enumerate() {
-        let at = Point::new(8, 20 + 20 * k as i32);
-        for (color, thickness) in [(Scalar::all(0.0), 3), (Scalar::all(255.0), 1)] {
-            imgproc::put_text(
-                &mut img,
-                text,
-                at,
-                imgproc::FONT_HERSHEY_SIMPLEX,
-                0.5,
-                color,
-                thickness,
-                imgproc::LINE_AA,
-                false,
-            )
-            .cv("draw text")?;
-        }
-    }
+    let keep_clear: Vec<PixelPoint> = overlay
+        .points
+        .iter()
+        .map(|p| p.0)
+        .chain(overlay.desired.iter().copied())
+        .collect();
+    draw_panel(&mut img, &overlay.text, &overlay.legend, &keep_clear)?;
     Ok(img)
+}
+
+/// Panel text: font scale, line pitch and margin, px; the backing's gray level.
+const PANEL_FONT_SCALE: f64 = 0.5;
+const PANEL_LINE_PX: i32 = 20;
+const PANEL_MARGIN_PX: i32 = 6;
+const PANEL_SWATCH_PX: i32 = 12;
+const PANEL_BACKING: f64 = 24.0;
+
+/// How far, px, the panel keeps from the points it must not hide.
+const PANEL_CLEARANCE_PX: f64 = 14.0;
+
+/// The text lines and the legend on a dark backing (so they read over bright stripes),
+/// each legend line after a swatch of its family's colour; top left, unless that hides one
+/// of `keep_clear` and another corner does not.
+fn draw_panel(
+    img: &mut Mat,
+    text: &[String],
+    legend: &[(String, usize)],
+    keep_clear: &[PixelPoint],
+) -> Result<(), CvError> {
+    let lines = text.len() + legend.len();
+    if lines == 0 {
+        return Ok(());
+    }
+    let font = imgproc::FONT_HERSHEY_SIMPLEX;
+    let indent = PANEL_SWATCH_PX + PANEL_MARGIN_PX;
+    let mut width = 0;
+    let widths = text
+        .iter()
+        .map(|t| (t, 0))
+        .chain(legend.iter().map(|(t, _)| (t, indent)));
+    for (t, x0) in widths {
+        let mut baseline = 0;
+        let size = imgproc::get_text_size(t, font, PANEL_FONT_SCALE, 1, &mut baseline).cv("measure text")?;
+        width = width.max(x0 + size.width);
+    }
+    let size = (
+        (2 * PANEL_MARGIN_PX + width).min(img.cols() - 6),
+        (PANEL_MARGIN_PX + PANEL_LINE_PX * lines as i32 + PANEL_MARGIN_PX / 2).min(img.rows() - 6),
+    );
+    let origin = panel_corner((img.cols(), img.rows()), size, keep_clear);
+    imgproc::rectangle_points(
+        img,
+        origin,
+        Point::new(origin.x + size.0, origin.y + size.1),
+        Scalar::all(PANEL_BACKING),
+        imgproc::FILLED,
+        imgproc::LINE_8,
+        0,
+    )
+    .cv("draw text backing")?;
+    let baseline_at = |k: usize| origin.y + PANEL_MARGIN_PX + PANEL_LINE_PX * (k as i32 + 1) - 6;
+    let x = origin.x + PANEL_MARGIN_PX;
+    let put = |img: &mut Mat, t: &str, x: i32, k: usize| {
+        imgproc::put_text(
+            img,
+            t,
+            Point::new(x, baseline_at(k)),
+            font,
+            PANEL_FONT_SCALE,
+            Scalar::all(255.0),
+            1,
+            imgproc::LINE_AA,
+            false,
+        )
+        .cv("draw text")
+    };
+    for (k, t) in text.iter().enumerate() {
+        put(img, t, x, k)?;
+    }
+    for (j, (t, family)) in legend.iter().enumerate() {
+        let k = text.len() + j;
+        let y = baseline_at(k) - PANEL_SWATCH_PX + 2;
+        imgproc::rectangle_points(
+            img,
+            Point::new(x, y),
+            Point::new(x + PANEL_SWATCH_PX, y + PANEL_SWATCH_PX),
+            bgr(FAMILY_COLORS[family % FAMILY_COLORS.len()]),
+            imgproc::FILLED,
+            imgproc::LINE_8,
+            0,
+        )
+        .cv("draw legend swatch")?;
+        put(img, t, x + indent, k)?;
+    }
+    Ok(())
+}
+
+/// The panel's top-left pixel: the first corner (top left, top right, bottom left, bottom
+/// right) where it hides none of `keep_clear`, else the one hiding fewest.
+fn panel_corner(image: (i32, i32), size: (i32, i32), keep_clear: &[PixelPoint]) -> Point {
+    const INSET: i32 = 3;
+    let (right, bottom) = (image.0 - INSET - size.0, image.1 - INSET - size.1);
+    let corners = [(INSET, INSET), (right, INSET), (INSET, bottom), (right, bottom)].map(|(x, y)| Point::new(x, y));
+    let hidden = |c: &Point| {
+        let r = PANEL_CLEARANCE_PX;
+        keep_clear
+            .iter()
+            .filter(|p| {
+                p.u > c.x as f64 - r
+                    && p.u < (c.x + size.0) as f64 + r
+                    && p.v > c.y as f64 - r
+                    && p.v < (c.y + size.1) as f64 + r
+            })
+            .count()
+    };
+    corners.into_iter().min_by_key(hidden).unwrap_or(corners[0])
 }
 
 /// Write a BGR image to a PNG/JPEG file (by extension).
