@@ -13,20 +13,22 @@
 //! [`pipeline`] chains the first three for one frame (taught once from the desired image);
 //! [`closed_loop`] runs a scenario (measure, command, move, log); [`study`] runs a seeded
 //! Monte-Carlo study of the closed loop (`avs bench`); [`overlay`] describes an
-//! annotated frame. On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight
-//! edges), [`sim`] (true camera, world, oracle, renderer: the only place that knows the
-//! true intrinsics), [`scenario`] (TOML files) and [`bridge`] (OpenCV, kept at the edge:
-//! line and blob detection, image and video I/O, drawing).
+//! annotated frame; [`inspect`] says what the chain sees in one image (`avs inspect`).
+//! On the side: [`geometry`] (shared math), [`edge`] (sub-pixel straight edges), [`sim`]
+//! (true camera, world, oracle, renderer: the only place that knows the true intrinsics),
+//! [`scenario`] (TOML files) and [`bridge`] (OpenCV, kept at the edge: line and blob
+//! detection, image and video I/O, drawing).
 
 // `!(x > limit)` is written on purpose throughout: a NaN must fail every check.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bridge;
 pub mod closed_loop;
-pub mod design;
 pub mod control;
+pub mod design;
 pub mod edge;
 pub mod geometry;
+pub mod inspect;
 pub mod overlay;
 pub mod pipeline;
 pub mod scenario;

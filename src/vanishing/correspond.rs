@@ -22,7 +22,7 @@
 //! Tolerances: two points match within `match_tolerance + 5 sqrt(sigma_1^2 + sigma_2^2)`.
 //! A seed must fit its own two pairs within that, and the final `R_bar` every labelled pair.
 
-use super::families::{sphere_angle, Family};
+use super::families::{sphere_angle, Family, VanishingPoint};
 use super::rotation::{self, g_inf_from_pairs, is_physical, plane_solution, Pair, RotationSurrogate};
 use super::{Estimate, Mode, Params, Reference, VanishingError};
 use crate::geometry::{Mat3, Vec3};
@@ -282,8 +282,8 @@ pub fn correspond(
         }
         _ => {
             // Mode (a) seeds over the strongest few families (the count grows as n^4).
-            let refs: Vec<usize> = (0..n_ref.min(5)).collect();
-            let curs: Vec<usize> = (0..current.len().min(6)).collect();
+            let refs: Vec<usize> = (0..n_ref.min(SEED_REFERENCE_FAMILIES)).collect();
+            let curs: Vec<usize> = (0..current.len().min(SEED_CURRENT_FAMILIES)).collect();
             let mut best: Option<(usize, f64, Vec<Option<usize>>)> = None;
             let mut rival: Option<usize> = None;
             for combo in combinations(&refs, 4) {
@@ -375,8 +375,18 @@ fn permutations(items: &[usize], k: usize) -> Vec<Vec<usize>> {
     out
 }
 
+/// Without the target, mode (a)'s labelling seeds take four of this many strongest
+/// reference families,
+pub const SEED_REFERENCE_FAMILIES: usize = 5;
+/// and match them to four of this many strongest current ones.
+pub const SEED_CURRENT_FAMILIES: usize = 6;
+
 fn pair(reference: &Reference, current: &[Family], r: usize, c: usize) -> Pair {
-    let (a, b) = (&reference.families[r].family.vanishing, &current[c].vanishing);
+    vanishing_pair(&reference.families[r].family.vanishing, &current[c].vanishing)
+}
+
+/// The pair of a desired and a current vanishing point, their uncertainties combined.
+pub fn vanishing_pair(a: &VanishingPoint, b: &VanishingPoint) -> Pair {
     Pair {
         desired: a.direction,
         current: b.direction,
