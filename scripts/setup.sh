@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Install what avs needs on Debian 12, idempotently and quietly: OpenCV 4.6 with
 # contrib (aruco, ximgproc), clang/libclang for the opencv crate's binding generator,
-# and Xvfb for window tests. Packages already present are not touched.
+# Xvfb for window tests and ViSP's sample images (real photographs the tests read).
+# Packages already present are not touched.
 set -euo pipefail
-packages=(libopencv-dev clang libclang-dev xvfb)
+packages=(libopencv-dev clang libclang-dev xvfb visp-images-data)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

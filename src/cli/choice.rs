@@ -36,15 +36,24 @@ pub struct Points(pub [PixelPoint; 4]);
 pub fn parse_points(text: &str) -> Result<Points, String> {
     let values: Vec<f64> = text
         .split(',')
-        .map(|s| s.trim().parse::<f64>().map_err(|_| format!("'{}' is not a number", s.trim())))
+        .map(|s| {
+            s.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("'{}' is not a number", s.trim()))
+        })
         .collect::<Result<_, _>>()?;
     if values.len() != 8 {
-        return Err(format!("8 numbers are needed (u1,v1,...,u4,v4), {} given", values.len()));
+        return Err(format!(
+            "8 numbers are needed (u1,v1,...,u4,v4), {} given",
+            values.len()
+        ));
     }
     if !values.iter().all(|v| v.is_finite()) {
         return Err("the positions must be finite".into());
     }
-    Ok(Points([0, 1, 2, 3].map(|k| PixelPoint::new(values[2 * k], values[2 * k + 1]))))
+    Ok(Points(
+        [0, 1, 2, 3].map(|k| PixelPoint::new(values[2 * k], values[2 * k + 1])),
+    ))
 }
 
 impl TargetChoice {
@@ -53,7 +62,10 @@ impl TargetChoice {
         let dictionary = match &self.dictionary {
             Some(name) => Some(MarkerDictionary::parse(name).with_context(|| {
                 let names: Vec<&str> = MarkerDictionary::ALL.iter().map(|d| d.name()).collect();
-                format!("--dictionary '{name}': not a predefined dictionary ({})", names.join(", "))
+                format!(
+                    "--dictionary '{name}': not a predefined dictionary ({})",
+                    names.join(", ")
+                )
             })?),
             None => None,
         };
@@ -93,7 +105,12 @@ impl TargetChoice {
 /// What to tell a user whose desired image did not teach: how to choose the target.
 pub fn how_to_choose(error: &TeachError, live: bool) -> &'static str {
     let TeachError::Target(e) = error;
-    match e {
+    how_to_choose_target(e, live)
+}
+
+/// [`how_to_choose`] for the target stage's own error.
+pub fn how_to_choose_target(error: &TargetError, live: bool) -> &'static str {
+    match error {
         TargetError::Ambiguous(_) if live => {
             "; choose one by clicking its four points in the window, or with --points u1,v1,u2,v2,u3,v3,u4,v4"
         }

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod choice;
+pub mod inspect;
 pub mod live;
 pub mod process;
 pub mod render;
@@ -31,6 +32,9 @@ pub enum Command {
     Simulate(simulate::SimulateArgs),
     /// Run a recorded sequence (image folder or video) through the chain and the controller.
     Process(process::ProcessArgs),
+    /// What the chain sees in one image taken as the desired view: the target, the line
+    /// families and the R_bar modes the scene allows.
+    Inspect(inspect::InspectArgs),
     /// Write a printable target (PNG) with its true dimensions on it.
     Target(target::TargetArgs),
     /// A live camera (or a video standing in for one), with a window or headless.
@@ -93,6 +97,7 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Render(args) => render::run(&args),
         Command::Simulate(args) => simulate::run(&args),
         Command::Process(args) => process::run(&args),
+        Command::Inspect(args) => inspect::run(&args),
         Command::Target(args) => target::run(&args),
         Command::Live(args) => live::run(&args),
         Command::Bench(args) => bench::run(&args),
