@@ -51,6 +51,9 @@ pub fn eigenvalues3(m: &Mat3) -> Option<nalgebra::Vector3<nalgebra::Complex<f64>
     let mean = m.trace() / 3.0;
     let rest = m - Mat3::identity() * mean;
     let scale = rest.amax();
+    if !scale.is_finite() {
+        return None;
+    }
     if !(scale > 0.0) {
         return Some(nalgebra::Vector3::repeat(nalgebra::Complex::new(mean, 0.0)));
     }
