@@ -17,7 +17,7 @@
 //! seeds. Mode (b) needs the target's plane line and two usable off-plane families, one of
 //! them (paired with itself) known to `strong_sigma`, and [`rotation::plane_solution`] on
 //! them must be determined, physical and a rotation. Mode (c) needs the plane line and one
-//! usable off-plane family.
+//! usable off-plane family for which [`rotation::single_pair_solutions`] has a root.
 
 use crate::geometry::{Mat3, PixelPoint, Vec3};
 use crate::pipeline::Params;
@@ -126,6 +126,9 @@ pub enum Missing {
         /// What a seed needs, degrees.
         limit_deg: f64,
     },
+    /// Mode (c)'s conjugate-rotation constraint has no physical root for any off-plane family.
+    #[error("no off-plane family gives mode c a physical conjugate rotation")]
+    NoSingleRoot,
     /// The directions do not fix the rotation (the DLT's conditioning ratio).
     #[error("the families' directions are coplanar or collinear (conditioning {0:.1e})")]
     Coplanar(f64),
@@ -214,16 +217,33 @@ pub fn mode_support(reference: &Reference, params: &vanishing::Params) -> ModeSu
     ModeSupport {
         paper: paper_support(reference, &usable, &off, labelling.clone(), params),
         plane: labelling.and_then(|l_star| plane_support(reference, &off, &l_star, params)),
-        single: single_support(reference, &off),
+        single: single_support(reference, &off, params),
     }
 }
 
-fn single_support(reference: &Reference, off: &[usize]) -> Result<(), Missing> {
-    plane_line(reference)?;
+fn single_support(reference: &Reference, off: &[usize], params: &vanishing::Params) -> Result<(), Missing> {
+    let l_star = plane_line(reference)?;
     if off.is_empty() {
         return Err(Missing::NoOffPlane);
     }
-    Ok(())
+    let desired = desired_points(reference);
+    let rooted = off.iter().any(|&i| {
+        let pair = self_pair(reference, i);
+        !rotation::single_pair_solutions(&Mat3::identity(), &l_star, &pair, &desired, params.max_defect).is_empty()
+    });
+    if rooted {
+        Ok(())
+    } else {
+        Err(Missing::NoSingleRoot)
+    }
+}
+
+/// The target's points in conditioned coordinates.
+fn desired_points(reference: &Reference) -> Vec<Vec3> {
+    reference
+        .target
+        .map(|t| t.iter().map(|p| reference.conditioning.point(p)).collect())
+        .unwrap_or_default()
 }
 
 fn plane_line(reference: &Reference) -> Result<Vec3, Missing> {
@@ -290,9 +310,12 @@ fn paper_support(
             .filter(|&i| i < SEED_REFERENCE_FAMILIES)
             .collect()
     };
+    if usable.len() < MODE_A_FAMILIES {
+        return Err(too_few(usable.len()));
+    }
     if candidates.len() < MODE_A_FAMILIES {
         return Err(match labelling {
-            Err(why) if with_target && usable.len() >= MODE_A_FAMILIES => why,
+            Err(why) if with_target => why,
             _ => too_few(candidates.len()),
         });
     }
@@ -311,10 +334,7 @@ fn plane_support(
 ) -> Result<(), Missing> {
     debug_assert!(off.len() >= MODE_B_OFF_PLANE);
     let pairs: Vec<Pair> = off.iter().map(|&i| self_pair(reference, i)).collect();
-    let desired: Vec<Vec3> = reference
-        .target
-        .map(|t| t.iter().map(|p| reference.conditioning.point(p)).collect())
-        .unwrap_or_default();
+    let desired = desired_points(reference);
     let (g_inf, homography) = rotation::plane_solution(&Mat3::identity(), l_star, &pairs).map_err(as_missing)?;
     if !rotation::is_physical(&g_inf, &homography, &desired) {
         return Err(Missing::Rotation(RotationError::NotPhysical));
@@ -364,5 +384,104 @@ pub fn self_check(
         labelled: matched.len(),
         mislabelled,
         estimate: result.estimate,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vanishing::{Family, VanishingPoint};
+
+    /// A family whose vanishing point (conditioned) is `v`, known to `sigma_deg`.
+    fn family(v: Vec3, sigma_deg: f64) -> Family {
+        let v = v.normalize();
+        let s = sigma_deg.to_radians();
+        Family {
+            vanishing: VanishingPoint {
+                direction: v,
+                covariance: (Mat3::identity() - v * v.transpose()) * (s * s),
+            },
+            segments: Vec::new(),
+            support: 500.0,
+            rms_normalized: 1.0,
+        }
+    }
+
+    /// A frontal view of a target: its plane's vanishing line is the line at infinity, its
+    /// in-plane directions `x` and `y` vanish there, the off-plane ones at finite points.
+    const X: [f64; 3] = [1.0, 0.0, 0.0];
+    const Y: [f64; 3] = [0.0, 1.0, 0.0];
+    const DEPTH: [f64; 3] = [0.05, -0.02, 1.0];
+    const SLANT: [f64; 3] = [-0.6, 0.3, 1.0];
+    const SIGMA_DEG: f64 = 0.02;
+
+    fn reference(directions: &[[f64; 3]], with_target: bool) -> Reference {
+        let found = directions.iter().map(|d| family(Vec3::from(*d), SIGMA_DEG)).collect();
+        let target = with_target.then(|| TargetPlane {
+            points: [(220.0, 140.0), (420.0, 140.0), (420.0, 340.0), (220.0, 340.0)]
+                .map(|(u, v)| PixelPoint::new(u, v)),
+            vanishing_line: Some(Vec3::z()),
+        });
+        Reference::from_families(found, (640, 480), target, &vanishing::Params::default())
+    }
+
+    fn support(directions: &[[f64; 3]], with_target: bool) -> ModeSupport {
+        mode_support(&reference(directions, with_target), &vanishing::Params::default())
+    }
+
+    #[test]
+    fn two_in_plane_and_two_off_plane_directions_allow_every_mode() {
+        let s = support(&[X, Y, DEPTH, SLANT], true);
+        assert_eq!(s.supported(), vec![Mode::Paper, Mode::Plane, Mode::Single], "{s:?}");
+    }
+
+    #[test]
+    fn one_off_plane_direction_allows_mode_c_only() {
+        let s = support(&[X, Y, DEPTH], true);
+        assert_eq!(s.supported(), vec![Mode::Single], "{s:?}");
+        assert_eq!(s.plane, Err(Missing::OneOffPlane));
+        assert_eq!(s.paper.as_ref().unwrap_err().to_string(), "only 3 families");
+    }
+
+    #[test]
+    fn lines_of_the_target_plane_only_allow_no_mode() {
+        let s = support(&[X, Y, [1.0, 1.0, 0.0], [1.0, -2.0, 0.0]], true);
+        assert_eq!(s.plane, Err(Missing::NoOffPlane));
+        assert_eq!(s.single, Err(Missing::NoOffPlane));
+        assert!(matches!(s.paper, Err(Missing::Coplanar(_))), "{s:?}");
+        assert_eq!(Missing::NoOffPlane.to_string(), "no line off the target's plane");
+    }
+
+    #[test]
+    fn without_the_target_only_mode_a_is_possible() {
+        let s = support(&[X, Y, DEPTH, SLANT], false);
+        assert_eq!(s.supported(), vec![Mode::Paper], "{s:?}");
+        assert_eq!(s.plane, Err(Missing::NoTarget));
+        assert_eq!(
+            s.single.as_ref().unwrap_err().to_string(),
+            "no target: modes b and c need it"
+        );
+    }
+
+    #[test]
+    fn an_uncertain_family_does_not_count() {
+        let mut r = reference(&[X, Y, DEPTH, SLANT], true);
+        let uncertain = family(Vec3::from(SLANT), 2.0);
+        r.families[3].family = uncertain;
+        let s = mode_support(&r, &vanishing::Params::default());
+        assert_eq!(s.supported(), vec![Mode::Single], "{s:?}");
+        assert_eq!(s.plane, Err(Missing::OneOffPlane));
+        assert_eq!(
+            s.paper.unwrap_err().to_string(),
+            "only 3 families usable of 4 (a family is labelled when known to 1.0 deg)"
+        );
+    }
+
+    #[test]
+    fn mode_a_with_the_target_needs_the_off_plane_labels_of_mode_b() {
+        // Four families, but the one off-plane family is labelled by no seed of mode (b).
+        let s = support(&[X, Y, [1.0, 1.0, 0.0], DEPTH], true);
+        assert_eq!(s.paper, Err(Missing::OneOffPlane));
+        assert_eq!(s.supported(), vec![Mode::Single]);
     }
 }
