@@ -105,7 +105,12 @@ impl TargetChoice {
 /// What to tell a user whose desired image did not teach: how to choose the target.
 pub fn how_to_choose(error: &TeachError, live: bool) -> &'static str {
     let TeachError::Target(e) = error;
-    match e {
+    how_to_choose_target(e, live)
+}
+
+/// [`how_to_choose`] for the target stage's own error.
+pub fn how_to_choose_target(error: &TargetError, live: bool) -> &'static str {
+    match error {
         TargetError::Ambiguous(_) if live => {
             "; choose one by clicking its four points in the window, or with --points u1,v1,u2,v2,u3,v3,u4,v4"
         }

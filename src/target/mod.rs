@@ -43,6 +43,9 @@ pub use crate::design::{
 pub struct TargetModel {
     /// `O_1..O_4` in the desired image, labelled (projected dot centres, marker corners).
     pub points: [PixelPoint; 4],
+    /// How well each point was measured there (dot: contrast and ink area; marker corner:
+    /// edge contrast and edge samples of its two sides).
+    pub quality: [PointQuality; 4],
     /// The target plane's vanishing line in the desired image (pixels, unit), when known.
     pub vanishing_line: Option<Vec3>,
     /// Where `vanishing_line` comes from.

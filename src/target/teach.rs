@@ -163,6 +163,10 @@ impl FoundDisks {
     fn into_model(self) -> TargetModel {
         TargetModel {
             points: self.points,
+            quality: self.fits.map(|f| super::PointQuality {
+                contrast: f.contrast,
+                support: f.area,
+            }),
             vanishing_line: self.vanishing_line,
             plane: self.plane,
             kind: ModelKind::Disks {
@@ -470,9 +474,14 @@ fn side_clutter(image: &GrayImage, a: &DiskFit, b: &DiskFit) -> Option<f64> {
 /// (0 is exact).
 fn fits_score(fits: &[DiskFit; 4], layout: Option<&DiskLayout>) -> Option<f64> {
     match layout {
-        Some(layout) => layout_scores(&fits.map(|f| f.center), &fits.map(|f| f.covariance), layout, FIT_TOLERANCES)
-            .first()
-            .map(|&(_, score)| score.sqrt()),
+        Some(layout) => layout_scores(
+            &fits.map(|f| f.center),
+            &fits.map(|f| f.covariance),
+            layout,
+            FIT_TOLERANCES,
+        )
+        .first()
+        .map(|&(_, score)| score.sqrt()),
         None => {
             let r = rectify(&conics_of(fits)?, Radii::Equal)?;
             (r.shape_rms <= MAX_SHAPE_RMS && r.area_rms() <= MAX_AREA_RMS).then(|| r.shape_rms.hypot(r.area_rms()))
@@ -601,7 +610,12 @@ fn label(
     let mut allowed: Option<Vec<usize>> = None;
     let mut mark = quad.mark;
     if let (Some(layout), None) = (prior.layout.as_ref(), points) {
-        let scores = layout_scores(&fits.map(|f| f.center), &fits.map(|f| f.covariance), layout, FIT_TOLERANCES);
+        let scores = layout_scores(
+            &fits.map(|f| f.center),
+            &fits.map(|f| f.covariance),
+            layout,
+            FIT_TOLERANCES,
+        );
         let equal = equally_good(&scores);
         if let Some(&best) = equal.first() {
             fits = [0, 1, 2, 3].map(|k| fits[(k + best) % 4]);
@@ -800,12 +814,13 @@ fn first_refined(image: &GrayImage, candidates: &[SeenMarker]) -> Option<Result<
 
 fn refined_marker(image: &GrayImage, m: &SeenMarker) -> Result<TargetModel, TargetError> {
     let cells = aruco::marker_cells(m.dictionary)?;
-    let (points, _) = refine_corners(image, &m.corners, cells).map_err(|e| TargetError::MarkerNotFound {
+    let (points, quality) = refine_corners(image, &m.corners, cells).map_err(|e| TargetError::MarkerNotFound {
         wanted: format!("marker {} id {}", m.dictionary, m.id),
         seen: format!("seen, but its edges cannot be measured: {e}"),
     })?;
     Ok(TargetModel {
         points,
+        quality,
         vanishing_line: parallelogram_vanishing_line(&points),
         plane: PlaneLine::Parallelogram,
         kind: ModelKind::Marker {
