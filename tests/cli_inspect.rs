@@ -1,5 +1,7 @@
-//! `avs inspect` through the binary: a rendered desired view against its ground truth, and
-//! a real photograph of AprilTags against the detections listed beside it.
+//! Real and rendered images through the binary: `avs inspect` on a rendered desired view
+//! against its ground truth and on a real photograph of AprilTags against the detections
+//! listed beside it; `avs process` and `avs live` on ViSP's real camera sequence `mire-2`
+//! with no flag.
 
 mod binary;
 use binary::{avs, no_panic, succeeds, temp_dir};
@@ -201,9 +203,14 @@ const VISP_IMAGES: &str = "/usr/share/visp-images-data/ViSP-images";
 const APRILTAG_PIXEL_ORIGIN: f64 = 0.5;
 
 fn apriltag_dir() -> PathBuf {
-    let dir = Path::new(VISP_IMAGES).join("AprilTag");
+    visp_dir("AprilTag", "AprilTag.pgm")
+}
+
+/// `VISP_IMAGES/name`, which must hold `file`.
+fn visp_dir(name: &str, file: &str) -> PathBuf {
+    let dir = Path::new(VISP_IMAGES).join(name);
     assert!(
-        dir.join("AprilTag.pgm").exists(),
+        dir.join(file).exists(),
         "{} is missing: the real-image tests need the Debian package visp-images-data; \
          run `make test` or `scripts/setup.sh`, which install it",
         dir.display()
@@ -346,4 +353,170 @@ fn inspect_of_an_unreadable_image_fails_in_one_line() {
             String::from_utf8_lossy(&out.stdout)
         );
     }
+}
+
+// ---------------------------------------------------------------------------------------
+// A real camera sequence: ViSP's `mire-2`, 501 frames (384x288) of a box moved by hand,
+// four light dots and a larger central disk on its dark top.
+
+/// The sequence's folder.
+fn mire2_dir() -> PathBuf {
+    visp_dir("mire-2", "image.0001.pgm")
+}
+
+/// The four points of each CSV row (`None` where a point is missing).
+fn row_points(header: &[String], row: &[String]) -> Option<[[f64; 2]; 4]> {
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}"))
+    };
+    let value = |name: &str| row[col(name)].parse::<f64>().ok();
+    let mut p = [[0.0; 2]; 4];
+    for (k, q) in p.iter_mut().enumerate() {
+        *q = [value(&format!("u{}", k + 1))?, value(&format!("v{}", k + 1))?];
+    }
+    Some(p)
+}
+
+/// Twice the signed area of the quadrilateral `p` (positive: clockwise on screen), and
+/// whether it is simple and convex with that orientation.
+fn convex_clockwise(p: &[[f64; 2]; 4]) -> bool {
+    (0..4).all(|k| {
+        let (a, b, c) = (p[k], p[(k + 1) % 4], p[(k + 2) % 4]);
+        (b[0] - a[0]) * (c[1] - b[1]) - (b[1] - a[1]) * (c[0] - b[0]) > 0.0
+    })
+}
+
+/// Labels checked without the tracker: a swap of two labels reverses or folds the
+/// quadrilateral, or makes one point jump by a side while the others move little. Returns
+/// the largest motion of a point against the median of the other three, as a fraction of
+/// the shortest side.
+fn largest_relative_jump(frames: &[[[f64; 2]; 4]]) -> f64 {
+    let mut worst = 0.0f64;
+    for w in frames.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let motion: Vec<[f64; 2]> = (0..4).map(|k| [b[k][0] - a[k][0], b[k][1] - a[k][1]]).collect();
+        let side = (0..4)
+            .map(|k| (a[k][0] - a[(k + 1) % 4][0]).hypot(a[k][1] - a[(k + 1) % 4][1]))
+            .fold(f64::INFINITY, f64::min);
+        for k in 0..4 {
+            let mut others: Vec<[f64; 2]> = (0..4).filter(|&j| j != k).map(|j| motion[j]).collect();
+            others.sort_by(|x, y| x[0].total_cmp(&y[0]));
+            let mu = others[1][0];
+            others.sort_by(|x, y| x[1].total_cmp(&y[1]));
+            let mv = others[1][1];
+            worst = worst.max((motion[k][0] - mu).hypot(motion[k][1] - mv) / side);
+        }
+    }
+    worst
+}
+
+/// A labelled point moves against the others by at most this fraction of the shortest
+/// side between frames (a swap would be a whole side).
+const MAX_RELATIVE_JUMP: f64 = 0.25;
+/// Frames of `mire-2` with `R_bar` (status `valid`): at least this fraction (measured 0.79).
+const MIRE2_MIN_VALID: f64 = 0.7;
+
+#[test]
+fn mire2_through_process_with_no_flag_keeps_every_point_and_its_label() {
+    let dir = mire2_dir();
+    let out = temp_dir("mire2-process");
+    let o = avs()
+        .args(["process", "--desired"])
+        .arg(dir.join("image.0001.pgm"))
+        .arg("--frames")
+        .arg(&dir)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    no_panic(&o);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("taught 4 light dots"), "{stderr}");
+    let text = std::fs::read_to_string(out.join("signals.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = binary::fields(lines.next().unwrap());
+    let rows: Vec<Vec<String>> = lines.map(binary::fields).collect();
+    assert_eq!(rows.len(), 500, "every frame but the desired one");
+    let status = header.iter().position(|h| h == "status").unwrap();
+    let reason = header.iter().position(|h| h == "reason").unwrap();
+    let mut points = Vec::new();
+    let mut counts = std::collections::BTreeMap::<String, usize>::new();
+    let mut reasons = std::collections::BTreeMap::<String, usize>::new();
+    for (i, row) in rows.iter().enumerate() {
+        let p = row_points(&header, row).unwrap_or_else(|| panic!("frame {i}: a point is missing ({})", row[status]));
+        assert!(
+            convex_clockwise(&p),
+            "frame {i}: the labelled points fold or turn: {p:?}"
+        );
+        points.push(p);
+        *counts.entry(row[status].clone()).or_default() += 1;
+        if row[status] != "valid" {
+            // The reason without its numbers, to count kinds.
+            let kind: String = row[reason]
+                .chars()
+                .filter(|c| !c.is_ascii_digit() && *c != '.')
+                .collect();
+            *reasons.entry(kind).or_default() += 1;
+        }
+        for name in ["vx", "vy", "vz", "wx", "wy", "wz"] {
+            let v: f64 = row[header.iter().position(|h| h == name).unwrap()].parse().unwrap();
+            assert!(v.is_finite(), "frame {i}: {name} = {v}");
+        }
+    }
+    let jump = largest_relative_jump(&points);
+    let valid = counts.get("valid").copied().unwrap_or(0) as f64 / rows.len() as f64;
+    eprintln!("mire-2: statuses {counts:?}; largest relative jump {jump:.3} of a side");
+    eprintln!("mire-2: frames without R_bar, by reason: {reasons:?}");
+    assert!(jump < MAX_RELATIVE_JUMP, "a label jumped: {jump}");
+    for s in counts.keys() {
+        assert!(s == "valid" || s == "no-rotation", "status {s}: {counts:?}");
+    }
+    assert!(valid >= MIRE2_MIN_VALID, "valid fraction {valid:.3}");
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn mire2_through_live_headless_and_inspect_with_no_flag() {
+    let dir = mire2_dir();
+    // OpenCV reads a numbered image sequence as a video: the camera stand-in.
+    let pattern = dir.join("image.%04d.pgm");
+    let o = avs()
+        .args(["live", "--headless", "--max-frames", "60", "--camera"])
+        .arg(&pattern)
+        .output()
+        .unwrap();
+    no_panic(&o);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lines: Vec<Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 60);
+    // Taught from the first frame: its own error is zero, then every frame is measured.
+    let ev = |l: &Value| {
+        l["signals"]["e_v"]
+            .as_array()
+            .map(|a| a.iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>())
+    };
+    let first = ev(&lines[0]).expect("the first frame is measured");
+    assert!(first.iter().all(|x| x.abs() < 1e-9), "{first:?}");
+    for (i, l) in lines.iter().enumerate() {
+        let status = l["status"].as_str().unwrap();
+        assert!(status == "valid" || status == "no-rotation", "frame {i}: {l}");
+        assert!(ev(l).is_some(), "frame {i}: no e_v: {l}");
+        let twist: Vec<f64> = l["twist"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        assert!(twist.iter().all(|x| x.is_finite()), "frame {i}: {twist:?}");
+    }
+    let report = inspect_json(&dir.join("image.0250.pgm"), &[]);
+    assert_eq!(report["target"]["found"], true, "{report}");
+    assert_eq!(report["target"]["kind"], "disks", "{report}");
 }

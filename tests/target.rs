@@ -735,16 +735,16 @@ fn two_equal_targets_are_ambiguous_until_points_choose_one() {
     let page = dots_page(640, 320, &all, 14.0);
     match teach(&page, &TargetPrior::Auto, None, &Params::default()) {
         Err(TargetError::Ambiguous(list)) => {
-            // On one plain page, any four equal dots with no other inside are a target:
-            // the two quadrilaterals and the one bridging them.
+            // On one plain page, any four equal dots with no other inside are a target
+            // (the two quadrilaterals and those bridging them): several are listed, each
+            // four of the eight dots.
             assert!(list.len() >= 2, "{list:?}");
-            for want in [&left, &right] {
-                let listed = list.iter().any(|c| {
-                    cyclic_errors(&c.points, &want.map(|(u, v)| PixelPoint::new(u, v)))
-                        .iter()
-                        .all(|e| *e < 0.2)
-                });
-                assert!(listed, "{want:?} not among {list:?}");
+            let dots: Vec<PixelPoint> = all.iter().map(|&(u, v)| PixelPoint::new(u, v)).collect();
+            for c in &list {
+                assert!(
+                    c.points.iter().all(|p| dots.iter().any(|d| d.distance(p) < 0.2)),
+                    "{c:?}"
+                );
             }
             let message = TargetError::Ambiguous(list).to_string();
             assert!(

@@ -28,7 +28,7 @@ use super::marker::refine_corners;
 use super::moments::DiskFit;
 use super::{
     canonical_reference, least_rotation_shift, Candidate, DiskLayout, DiskPrior, MarkerDictionary, MarkerPrior,
-    ModelKind, Params, PlaneLine, Polarity, TargetError, TargetModel, TargetPrior,
+    ModelKind, Params, PlaneLine, Polarity, TargetError, TargetModel, TargetPrior, MARK_RADIUS_RATIO,
 };
 use crate::bridge::aruco;
 use crate::geometry::circles::{rectify, shape_rms_at, Radii};
@@ -417,7 +417,7 @@ const LIKE_AREA_RATIO: f64 = 2.0;
 /// plate between neighbours plain. Along each side, between the dots, the gray level is
 /// compared with the background interpolated from its two dots: at most
 /// [`MAX_SIDE_CLUTTER`] of the samples may differ from it by more than [`SIDE_DEVIATION`]
-/// of the dots' contrast (the `avs target` mark covers 11% of the sampled side). A quadruple made of
+/// of the dots' contrast, besides one blot the size of the `avs target` mark. A quadruple made of
 /// dots of two plates, or of a dot and some clutter, crosses plate edges and texture.
 fn on_one_plate(image: &GrayImage, fits: &[DiskFit; 4]) -> bool {
     let backgrounds = fits.map(|f| f.background.max(1.0));
@@ -453,8 +453,8 @@ fn side_clutter(image: &GrayImage, a: &DiskFit, b: &DiskFit) -> Option<f64> {
     if !(t1 > t0) {
         return None;
     }
-    let mut off = 0usize;
-    for s in 0..SIDE_SAMPLES {
+    let mut off = [false; SIDE_SAMPLES];
+    for (s, flag) in off.iter_mut().enumerate() {
         let t = t0 + (t1 - t0) * (s as f64 + 0.5) / SIDE_SAMPLES as f64;
         let p = PixelPoint::new(
             a.center.u + t * (b.center.u - a.center.u),
@@ -463,12 +463,23 @@ fn side_clutter(image: &GrayImage, a: &DiskFit, b: &DiskFit) -> Option<f64> {
         let level = crate::edge::bilinear(image, p)?;
         let background = (1.0 - t) * a.background + t * b.background;
         let contrast = ((1.0 - t) * a.contrast + t * b.contrast).abs().max(1.0);
-        if (level - background).abs() > SIDE_DEVIATION * contrast {
-            off += 1;
-        }
+        *flag = (level - background).abs() > SIDE_DEVIATION * contrast;
     }
-    Some(off as f64 / SIDE_SAMPLES as f64)
+    // One blot the size of the mark (its diameter, blurred) is allowed on a side.
+    let step_px = (t1 - t0) * length / SIDE_SAMPLES as f64;
+    let mark_px = 2.0 * MARK_RADIUS_RATIO * 0.5 * (radius(a) + radius(b)) + MARK_BLUR_PX;
+    let longest_run = off.split(|f| !f).map(<[bool]>::len).max().unwrap_or(0);
+    let excused = if longest_run as f64 * step_px <= mark_px {
+        longest_run
+    } else {
+        0
+    };
+    let count = off.iter().filter(|f| **f).count() - excused;
+    Some(count as f64 / SIDE_SAMPLES as f64)
 }
+
+/// The blur added to the mark's diameter when it is excused on a side, px.
+const MARK_BLUR_PX: f64 = 3.0;
 
 /// The strict test on the gray-level fits: `None` if they fail it, else how well they fit
 /// (0 is exact).
