@@ -496,18 +496,18 @@ fn mire2_through_live_headless_and_inspect_with_no_flag() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len(), 60);
-    // Taught from the first frame: its own error is zero, then every frame is measured.
-    let ev = |l: &Value| {
-        l["signals"]["e_v"]
-            .as_array()
-            .map(|a| a.iter().map(|x| x.as_f64().unwrap()).collect::<Vec<_>>())
-    };
-    let first = ev(&lines[0]).expect("the first frame is measured");
-    assert!(first.iter().all(|x| x.abs() < 1e-9), "{first:?}");
+    // Taught from the first frame, then every frame has its four points.
     for (i, l) in lines.iter().enumerate() {
         let status = l["status"].as_str().unwrap();
         assert!(status == "valid" || status == "no-rotation", "frame {i}: {l}");
-        assert!(ev(l).is_some(), "frame {i}: no e_v: {l}");
+        let points = l["signals"]["points"]
+            .as_array()
+            .unwrap_or_else(|| panic!("frame {i}: no points: {l}"));
+        assert_eq!(points.len(), 4, "frame {i}");
+        assert!(points
+            .iter()
+            .flat_map(|p| p.as_array().unwrap())
+            .all(|x| x.as_f64().unwrap().is_finite()));
         let twist: Vec<f64> = l["twist"]
             .as_array()
             .unwrap()

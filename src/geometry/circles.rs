@@ -27,8 +27,8 @@ pub struct Rectified {
     /// The plane's vanishing line in pixel coordinates, unit norm, oriented so that
     /// `l . (u, v, 1) > 0` at the ellipses.
     pub vanishing_line: Vec3,
-    /// RMS over the ellipses of `|S_i - S|` (entries of the normalized second moments
-    /// against their mean): 0 for exact images of coplanar circles.
+    /// RMS over the ellipses of the entries of `L^-1 S_i L^-T - I`, the normalized second
+    /// moments `S_i` whitened by their mean `L L^T`: 0 for exact images of coplanar circles.
     pub shape_rms: f64,
     /// Rectified areas over their geometric mean, in input order (the circles' relative
     /// areas; all 1 for circles of one radius).
@@ -104,16 +104,16 @@ fn shape_residuals(shapes: &[Matrix2<f64>]) -> Option<Vec<f64>> {
     if !(det > 0.0) {
         return None;
     }
-    let mean = mean / det.sqrt();
+    // Whitened by the mean shape, `L^-1 S_i L^-T - I` with `L L^T = mean`: a measure of how
+    // the shapes differ that does not grow with how elongated they all are (an oblique
+    // plate makes every ellipse long and thin alike).
+    let l_inv = (mean / det.sqrt()).cholesky()?.l().try_inverse()?;
     Some(
         shapes
             .iter()
             .flat_map(|s| {
-                [
-                    s[(0, 0)] - mean[(0, 0)],
-                    s[(0, 1)] - mean[(0, 1)],
-                    s[(1, 1)] - mean[(1, 1)],
-                ]
+                let w = l_inv * s * l_inv.transpose();
+                [w[(0, 0)] - 1.0, w[(0, 1)], w[(1, 1)] - 1.0]
             })
             .collect(),
     )

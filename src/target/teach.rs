@@ -420,16 +420,18 @@ const LIKE_AREA_RATIO: f64 = 2.0;
 /// of the dots' contrast, besides one blot the size of the `avs target` mark. A quadruple made of
 /// dots of two plates, or of a dot and some clutter, crosses plate edges and texture.
 fn on_one_plate(image: &GrayImage, fits: &[DiskFit; 4]) -> bool {
-    let backgrounds = fits.map(|f| f.background.max(1.0));
-    let contrasts = fits.map(|f| f.contrast.abs().max(1.0));
-    let spread = |v: [f64; 4]| {
-        let (lo, hi) = (
-            v.iter().copied().fold(f64::INFINITY, f64::min),
-            v.iter().copied().fold(0.0, f64::max),
-        );
-        hi / lo
+    let range = |v: [f64; 4]| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi)
     };
-    if spread(backgrounds) > MAX_PLATE_LEVEL_RATIO || spread(contrasts) > MAX_PLATE_LEVEL_RATIO {
+    let (lo_contrast, hi_contrast) = range(fits.map(|f| f.contrast.abs()));
+    let (lo_background, hi_background) = range(fits.map(|f| f.background));
+    // Gray levels near black make ratios of backgrounds meaningless: their spread is
+    // measured against the dots' contrast.
+    if !(hi_contrast <= MAX_CONTRAST_RATIO * lo_contrast)
+        || !(hi_background - lo_background <= MAX_BACKGROUND_SPREAD * lo_contrast)
+    {
         return false;
     }
     (0..4).all(|k| side_clutter(image, &fits[k], &fits[(k + 1) % 4]).is_some_and(|c| c <= MAX_SIDE_CLUTTER))
@@ -439,8 +441,10 @@ fn on_one_plate(image: &GrayImage, fits: &[DiskFit; 4]) -> bool {
 const MAX_SIDE_CLUTTER: f64 = 0.15;
 /// A side sample differs from the plate by more than this fraction of the dots' contrast.
 const SIDE_DEVIATION: f64 = 0.35;
-/// Backgrounds (and contrasts) of the four dots within this factor of each other.
-const MAX_PLATE_LEVEL_RATIO: f64 = 2.0;
+/// Contrasts of the four dots within this factor of each other.
+const MAX_CONTRAST_RATIO: f64 = 2.0;
+/// Backgrounds of the four dots within this fraction of their contrast of each other.
+const MAX_BACKGROUND_SPREAD: f64 = 1.0;
 /// Samples along a side.
 const SIDE_SAMPLES: usize = 48;
 
