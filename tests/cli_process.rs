@@ -126,6 +126,12 @@ fn process_on_rendered_frames_matches_the_truth() {
 /// The largest distance between `avs process`'s points (`out/signals.csv`) and the truth of
 /// the rendered sequence `seq`, px, and the number of frames.
 fn worst_point_error(out: &Path, seq: &Path) -> (f64, usize) {
+    worst_point_error_shifted(out, seq, 0)
+}
+
+/// [`worst_point_error`] with label `k` compared to true point `(k + shift) % 4`: a target
+/// without a mark takes its labels from the desired image, one cyclic shift of the design's.
+fn worst_point_error_shifted(out: &Path, seq: &Path, shift: usize) -> (f64, usize) {
     let (h, rows) = read_csv(&out.join("signals.csv"));
     let (th, truth) = read_csv(&seq.join("truth.csv"));
     assert_eq!(rows.len(), truth.len());
@@ -133,12 +139,21 @@ fn worst_point_error(out: &Path, seq: &Path) -> (f64, usize) {
     let mut worst: f64 = 0.0;
     for (r, t) in rows.iter().zip(&truth) {
         for k in 1..=4 {
-            let du = f(r, col(&h, &format!("u{k}"))) - f(t, col(&th, &format!("p{k}u")));
-            let dv = f(r, col(&h, &format!("v{k}"))) - f(t, col(&th, &format!("p{k}v")));
+            let j = (k - 1 + shift) % 4 + 1;
+            let du = f(r, col(&h, &format!("u{k}"))) - f(t, col(&th, &format!("p{j}u")));
+            let dv = f(r, col(&h, &format!("v{k}"))) - f(t, col(&th, &format!("p{j}v")));
             worst = worst.max(du.hypot(dv));
         }
     }
     (worst, rows.len())
+}
+
+/// The best of the four cyclic labellings (see [`worst_point_error_shifted`]).
+fn worst_point_error_any_shift(out: &Path, seq: &Path) -> (f64, usize) {
+    (0..4)
+        .map(|s| worst_point_error_shifted(out, seq, s))
+        .min_by(|a, b| a.0.total_cmp(&b.0))
+        .unwrap()
 }
 
 #[test]
@@ -169,8 +184,48 @@ fn process_with_a_target_file_follows_any_layout() {
         println!("{name} ({polarity}) through --target FILE.toml: worst point {worst:.4} px over {frames} frames");
         // The stage's noise-free tolerance on the square (the test above): 0.05 px.
         assert!(worst <= 0.05, "{name}: worst point {worst} px");
+        // With no flag at all: found in the desired image, labelled from it.
+        let auto = dir.join("auto");
+        let o = process(&seq.join("desired.png"), &seq, &auto, &[]);
+        assert!(o.status.success(), "{name}: {}", String::from_utf8_lossy(&o.stderr));
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            stderr.contains(&format!("taught 4 {polarity} dots")),
+            "{name}: {stderr}"
+        );
+        let (worst, frames) = worst_point_error_any_shift(&auto, &seq);
+        println!("{name} ({polarity}) with no flag: worst point {worst:.4} px over {frames} frames");
+        assert!(worst <= 0.05, "{name}, no flag: worst point {worst} px");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+#[test]
+fn process_finds_a_marker_of_another_dictionary_and_id_with_no_flag() {
+    let dir = temp_dir("process-marker-auto");
+    let seq = render_with(
+        &dir,
+        1.0,
+        0.5,
+        "[target]\nkind = \"marker\"\nside_m = 0.18\ndictionary = \"aruco_5x5_100\"\nmarker_id = 42\n",
+    );
+    let out = dir.join("out");
+    let o = process(&seq.join("desired.png"), &seq, &out, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    // The smaller dictionaries of a family are prefixes of the larger (same codes, same
+    // ids): the marker is named by the smallest that holds it.
+    assert!(stderr.contains("taught marker aruco_5x5_50 id 42"), "{stderr}");
+    let (worst, frames) = worst_point_error(&out, &seq);
+    println!("marker aruco_5x5_100 id 42 with no flag: worst corner {worst:.4} px over {frames} frames");
+    assert!(worst <= 0.1, "worst corner {worst} px");
+    // Asked for an id that is not there: one line that lists what is.
+    let o = process(&seq.join("desired.png"), &seq, &dir.join("none"), &["--marker-id", "3"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("aruco_5x5_50 id 42"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -910,6 +910,8 @@ fn describe_seen(seen: &[SeenMarker]) -> String {
         .into_iter()
         .map(|(d, mut ids)| {
             ids.sort_unstable();
+            // A marker with a white margin on a darker surface is seen twice.
+            ids.dedup();
             let ids: Vec<String> = ids.iter().map(u32::to_string).collect();
             format!("{d} id{} {}", if ids.len() > 1 { "s" } else { "" }, ids.join(", "))
         })
