@@ -1,10 +1,11 @@
 //! Target stage speed at 640x480 and 1280x720 on the built-in scenarios' initial views:
-//! detection from scratch against the taught target (disks, marker), teaching itself, and tracking the four points frame to frame.
+//! teaching from the desired image (told the design, and told nothing), detection from
+//! scratch against the taught target (disks, marker), and tracking the four points frame to frame.
 //! `cargo bench --bench target`
 
 mod common;
 
-use avs::target::{detect, teach, Params, Tracker};
+use avs::target::{detect, teach, Params, TargetPrior, Tracker};
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 
 fn bench_target(c: &mut Criterion) {
@@ -24,6 +25,9 @@ fn bench_target(c: &mut Criterion) {
                 b.iter(|| {
                     teach(&scene.desired, &scene.scenario.target_prior(), None, &Params::default()).expect("taught")
                 })
+            });
+            group.bench_function(format!("{label}/teach-auto/{name}"), |b| {
+                b.iter(|| teach(&scene.desired, &TargetPrior::Auto, None, &Params::default()).expect("taught"))
             });
             group.bench_function(format!("{label}/detect/{name}"), |b| {
                 b.iter(|| detect(frame0, &model, &Params::default(), None).expect("found"))
