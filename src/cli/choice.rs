@@ -2,7 +2,7 @@
 //! `inspect` are told which target to find in the desired image (by default: whatever it
 //! shows).
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use avs::geometry::PixelPoint;
 use avs::pipeline::TeachError;
 use avs::target::{DiskPrior, MarkerDictionary, MarkerPrior, TargetError, TargetPrior};
@@ -20,8 +20,8 @@ pub struct TargetChoice {
     pub marker_id: Option<u32>,
     /// The marker's dictionary, e.g. `apriltag_36h11` or `DICT_4X4_50` (implies a
     /// marker; default: every predefined one).
-    #[arg(long)]
-    pub dictionary: Option<String>,
+    #[arg(long, value_parser = parse_dictionary)]
+    pub dictionary: Option<MarkerDictionary>,
     /// Rough pixel positions of `O_1..O_4` in the desired image, `u1,v1,u2,v2,u3,v3,u4,v4`:
     /// they pick the target (and its labels, in that order).
     #[arg(long, value_parser = parse_points, allow_hyphen_values = true)]
@@ -56,19 +56,18 @@ pub fn parse_points(text: &str) -> Result<Points, String> {
     ))
 }
 
+/// A dictionary's name, ours (`apriltag_36h11`) or OpenCV's (`DICT_4X4_50`).
+pub fn parse_dictionary(name: &str) -> Result<MarkerDictionary, String> {
+    MarkerDictionary::parse(name).ok_or_else(|| {
+        let names: Vec<&str> = MarkerDictionary::ALL.iter().map(|d| d.name()).collect();
+        format!("not a predefined dictionary ({})", names.join(", "))
+    })
+}
+
 impl TargetChoice {
     /// The prior these flags describe.
     pub fn prior(&self) -> anyhow::Result<TargetPrior> {
-        let dictionary = match &self.dictionary {
-            Some(name) => Some(MarkerDictionary::parse(name).with_context(|| {
-                let names: Vec<&str> = MarkerDictionary::ALL.iter().map(|d| d.name()).collect();
-                format!(
-                    "--dictionary '{name}': not a predefined dictionary ({})",
-                    names.join(", ")
-                )
-            })?),
-            None => None,
-        };
+        let dictionary = self.dictionary;
         let marker_flags = dictionary.is_some() || self.marker_id.is_some();
         let marker = || {
             TargetPrior::Marker(MarkerPrior {

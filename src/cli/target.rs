@@ -30,8 +30,8 @@ pub struct TargetArgs {
     pub marker_id: Option<u32>,
     /// The marker's dictionary, e.g. `apriltag_36h11` or `DICT_4X4_50` (a marker design;
     /// implies `--kind marker`).
-    #[arg(long)]
-    pub dictionary: Option<String>,
+    #[arg(long, value_parser = super::choice::parse_dictionary)]
+    pub dictionary: Option<MarkerDictionary>,
     /// Print resolution.
     #[arg(long, default_value_t = 300)]
     pub dpi: u32,
@@ -143,16 +143,7 @@ pub fn run(args: &TargetArgs) -> anyhow::Result<()> {
 
 /// The design the flags describe, checked for printing.
 fn design(args: &TargetArgs, paper_w: f64) -> anyhow::Result<TargetDesign> {
-    let dictionary = match &args.dictionary {
-        Some(name) => Some(MarkerDictionary::parse(name).with_context(|| {
-            let names: Vec<&str> = MarkerDictionary::ALL.iter().map(|d| d.name()).collect();
-            format!(
-                "--dictionary '{name}': not a predefined dictionary ({})",
-                names.join(", ")
-            )
-        })?),
-        None => None,
-    };
+    let dictionary = args.dictionary;
     let marker_flags = dictionary.is_some() || args.marker_id.is_some();
     let (mut design, origin) = match (&args.design, args.kind.as_deref()) {
         (Some(path), _) => {
