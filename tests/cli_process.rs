@@ -453,6 +453,25 @@ fn target_prints_any_design_at_its_true_size() {
     .unwrap();
     assert_eq!(found.describe(), "marker aruco_4x4_50 id 7");
     assert!((found.points[0].distance(&found.points[1]) - px(125.0)).abs() < 1.0);
+    // At 300 dpi the caption's letters are dots too: the marker, far larger, is the target.
+    let fine = dir.join("marker-300.png");
+    let o = avs()
+        .args(["target", "--dictionary", "aruco_4x4_50", "--marker-id", "7", "--out"])
+        .arg(&fine)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&fine).unwrap().to_luma8();
+    let found = avs::target::teach(
+        &img,
+        &avs::target::TargetPrior::Auto,
+        None,
+        &avs::target::Params::default(),
+    );
+    assert_eq!(
+        found.map(|m| m.describe()).ok().as_deref(),
+        Some("marker aruco_4x4_50 id 7")
+    );
     // Refusals: one line each, naming what is wrong.
     let big = dir.join("big.toml");
     std::fs::write(

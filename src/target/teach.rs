@@ -114,24 +114,36 @@ fn teach_auto(
     let outlines: Vec<[PixelPoint; 4]> = markers.iter().map(|m| m.corners).collect();
     let disks = teach_disks(image, &any_disks, None, &outlines, params);
     let marker = first_refined(image, &by_centre_distance(image, &markers));
+    let as_candidate = |m: &TargetModel| Candidate {
+        what: m.describe(),
+        points: m.points,
+    };
     match (marker, disks) {
         (Some(Ok(m)), Err(TargetError::NothingFound(_))) => Ok(m),
-        (Some(Ok(m)), Ok(d)) => Err(TargetError::Ambiguous(vec![
-            Candidate {
-                what: m.describe(),
-                points: m.points,
-            },
-            d.candidate(),
-        ])),
-        (Some(Ok(m)), Err(TargetError::Ambiguous(mut list))) => {
-            list.insert(
-                0,
-                Candidate {
-                    what: m.describe(),
-                    points: m.points,
-                },
-            );
-            Err(TargetError::Ambiguous(list))
+        // A marker and dots: the one far larger in the image is the target (the caption of
+        // a printed marker has dots of text); else both are.
+        (Some(Ok(m)), Ok(d)) => {
+            let (marker_area, dots_area) = (quad_area(&m.points), quad_area(&d.points));
+            if dots_area < SMALL_PROMINENCE * marker_area {
+                Ok(m)
+            } else if marker_area < SMALL_PROMINENCE * dots_area {
+                Ok(d.into_model())
+            } else {
+                Err(TargetError::Ambiguous(vec![as_candidate(&m), d.candidate()]))
+            }
+        }
+        (Some(Ok(m)), Err(TargetError::Ambiguous(list))) => {
+            let marker_area = quad_area(&m.points);
+            let rivals: Vec<Candidate> = list
+                .into_iter()
+                .filter(|c| quad_area(&c.points) >= SMALL_PROMINENCE * marker_area)
+                .collect();
+            if rivals.is_empty() {
+                return Ok(m);
+            }
+            let mut all = vec![as_candidate(&m)];
+            all.extend(rivals);
+            Err(TargetError::Ambiguous(all))
         }
         (_, Ok(d)) => Ok(d.into_model()),
         (Some(Err(e)), Err(TargetError::NothingFound(_))) => Err(e),
@@ -237,6 +249,14 @@ fn list_points(p: &[PixelPoint; 4]) -> String {
         .join(" ")
 }
 
+/// The area of the quadrilateral `q` (in order), px^2.
+fn quad_area(q: &[PixelPoint; 4]) -> f64 {
+    let twice: f64 = (0..4)
+        .map(|k| q[k].u * q[(k + 1) % 4].v - q[(k + 1) % 4].u * q[k].v)
+        .sum();
+    0.5 * twice.abs()
+}
+
 /// Whether `p` is inside the convex quadrilateral `q` (either orientation).
 fn inside(q: &[PixelPoint; 4], p: PixelPoint) -> bool {
     let side = |a: PixelPoint, b: PixelPoint| (b.u - a.u) * (p.v - a.v) - (b.v - a.v) * (p.u - a.u);
@@ -339,8 +359,16 @@ fn pair_table(found: &[Blob], layout: Option<&DiskLayout>) -> Vec<bool> {
                 && match metric_range {
                     Some((lo, hi)) => (lo..=hi).contains(&dab) && (lo..=hi).contains(&dba),
                     // Apart by at least MIN_METRIC_DISTANCE in both metrics (5: two and a
-                    // half radii between centres).
-                    None => dab.min(dba) > MIN_METRIC_DISTANCE && dab / dba < 2.5 && dba / dab < 2.5,
+                    // half radii between centres, along the axis between them) and by two
+                    // and a half of the larger radius in the image.
+                    None => {
+                        let distance = a.center.distance(&b.center);
+                        let radius = (a.area.max(b.area) / std::f64::consts::PI).sqrt();
+                        dab.min(dba) > MIN_METRIC_DISTANCE
+                            && dab / dba < 2.5
+                            && dba / dab < 2.5
+                            && distance > 0.5 * MIN_METRIC_DISTANCE * radius
+                    }
                 };
             table[i * n + j] = ok;
             table[j * n + i] = ok;
