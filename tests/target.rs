@@ -761,6 +761,21 @@ fn two_equal_targets_are_ambiguous_until_points_choose_one() {
     for (k, e) in errors(&found.points, &want).iter().enumerate() {
         assert!(*e < 0.1, "O_{}: {e} px", k + 1);
     }
+    // The same dots in a crossing order (O_1, O_3, O_2, O_4) are refused, not folded.
+    let crossing = [right[0], right[2], right[1], right[3]].map(|(u, v)| PixelPoint::new(u, v));
+    assert!(matches!(
+        teach(&page, &TargetPrior::Auto, Some(&crossing), &Params::default()),
+        Err(TargetError::BadPoints(_))
+    ));
+    // Counter-clockwise points are taken clockwise, keeping O_1.
+    let ccw = [right[0], right[3], right[2], right[1]].map(|(u, v)| PixelPoint::new(u, v));
+    let found = teach(&page, &TargetPrior::Auto, Some(&ccw), &Params::default()).unwrap();
+    let want = right.map(|(u, v)| PixelPoint::new(u, v));
+    assert!(
+        errors(&found.points, &want).iter().all(|e| *e < 0.1),
+        "{:?}",
+        found.points
+    );
     // Points far from any dot pick nothing.
     let nowhere = [(300.0, 20.0), (320.0, 20.0), (320.0, 40.0), (300.0, 40.0)].map(|(u, v)| PixelPoint::new(u, v));
     assert!(matches!(

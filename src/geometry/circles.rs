@@ -49,8 +49,8 @@ const MAX_STEPS: usize = 30;
 const DIFF_STEP: f64 = 1e-6;
 /// Stop when a step moves the line's coefficients by less than this.
 const CONVERGED_STEP: f64 = 1e-10;
-/// Largest `|(l1, l2)|` in centred coordinates: a vanishing line closer to the ellipses
-/// than a hundredth of their spread is not a view of a plane.
+/// Largest `|(l1, l2)|` in centred coordinates: a vanishing line closer to the centroid
+/// of the ellipses than a hundredth of their spread is not a view of a plane.
 const MAX_LINE_COEFFICIENT: f64 = 100.0;
 
 /// Normalization of the ellipse centres: centroid at the origin, RMS distance 1.
@@ -266,6 +266,10 @@ pub fn rectify(conics: &[Mat3], radii: Radii) -> Option<Rectified> {
     } else {
         1.0
     };
+    // A plane's vanishing line never passes between points of the plane in view.
+    if !centers.iter().all(|c| sign * line.dot(&c.to_homogeneous()) > 0.0) {
+        return None;
+    }
     Some(Rectified {
         vanishing_line: line * sign,
         shape_rms: (shape_c / n).sqrt(),

@@ -308,7 +308,9 @@ fn detect_disks(
     params: &Params,
     reference: &[PixelPoint; 4],
 ) -> Result<Detection, TargetError> {
-    let cands = blobs(image, polarity, params)?;
+    let mut cands = blobs(image, polarity, params)?;
+    // Largest first: the cap on quadruples drops faint clutter, not the target.
+    cands.sort_by(|a, b| b.area.total_cmp(&a.area));
     let n = cands.len();
     let not_found = TargetError::NotFound { candidates: n };
     let Some((lo, hi)) = metric_range(desired) else {
@@ -396,8 +398,11 @@ fn detect_disks(
             .collect();
         let c = fits.map(|f| f.center);
         let mark = if marked {
+            // The plane's line from the points in a labelling that fits (it is the same
+            // image line for every labelling that fits).
+            let labelled = [0, 1, 2, 3].map(|k| c[(k + equal[0]) % 4]);
             model
-                .vanishing_line_for(&c)
+                .vanishing_line_for(&labelled)
                 .and_then(|l| mark_position(image, &l, &fits, polarity))
         } else {
             None

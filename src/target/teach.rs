@@ -16,9 +16,11 @@
 //! images of coplanar circles of one radius: rectified by the plane's vanishing line, they
 //! have one shape ([`MAX_SHAPE_RMS`]) and one area ([`MAX_AREA_RMS`]). A central disk,
 //! the mark or other dots of another size fail the area test; blobs of another surface
-//! fail the shape test. Of the candidates left, the most prominent (largest dots) is
-//! taken, unless another, different set has dots at least [`EQUAL_PROMINENCE`] as large:
-//! then the image holds several equally good targets and the error lists them.
+//! fail the shape test; a set with a dot of its size inside, or not on one plate, is no
+//! target. Of the candidates left (see [`choose`]), the one with the mark, else the best
+//! fit among the prominent ones is taken, unless another set fits about as well with dots
+//! at least [`EQUAL_PROMINENCE`] as large: then the image holds several equally good
+//! targets and the error lists them.
 
 use super::detect::{
     blobs, corrected_centers, equally_good, layout_scores, mark_position, measure, order_convex, Blob, FIT_TOLERANCES,
@@ -41,8 +43,9 @@ use image::GrayImage;
 pub const MAX_OUTLINE_SHAPE_RMS: f64 = 0.12;
 /// Loose area test on the outline moments (RMS of log areas).
 pub const MAX_OUTLINE_AREA_RMS: f64 = 0.3;
-/// Shape test on the gray-level fits: RMS of the rectified normalized second moments'
-/// entries about their mean (0.05 is an axis ratio off by about 5%).
+/// Shape test on the gray-level fits: RMS of the rectified normalized second moments,
+/// whitened by their mean (0.1 is an axis ratio off by about 15%: real lenses bend small
+/// dots' shapes by several percent).
 pub const MAX_SHAPE_RMS: f64 = 0.1;
 /// Area test on the gray-level fits: RMS of the log rectified areas (0.12: radii within
 /// about 6%).
@@ -61,6 +64,9 @@ pub const EQUAL_FIT_FACTOR: f64 = 3.0;
 pub const FIT_FLOOR: f64 = 0.01;
 /// A point given to pick a dot must lie within this many dot radii of it (or 12 px).
 const HINT_RADII: f64 = 3.0;
+/// Points given to pick a marker lie, on average, within this fraction of its side of its
+/// corners (its own corner order then labels it).
+const HINT_MARKER_SIDES: f64 = 0.25;
 /// Two markers whose corners are this close, px, are one (seen in two dictionaries).
 const SAME_MARKER_PX: f64 = 3.0;
 /// Error correction allowed when every dictionary is scanned (OpenCV's default 0.6 is
@@ -146,6 +152,8 @@ fn teach_auto(
             Err(TargetError::Ambiguous(all))
         }
         (_, Ok(d)) => Ok(d.into_model()),
+        // The dots could not be searched (an OpenCV error): the marker found stands.
+        (Some(Ok(m)), Err(_)) => Ok(m),
         (Some(Err(e)), Err(TargetError::NothingFound(_))) => Err(e),
         (_, Err(TargetError::NothingFound(why))) => Err(TargetError::NothingFound(format!(
             "no marker of the {} predefined dictionaries, and {why}",
@@ -636,16 +644,21 @@ fn label(
 ) -> Result<FoundDisks, TargetError> {
     let mut fits = quad.fits;
     if points.is_some() {
-        // The given order is the labelling; make it clockwise on screen, keeping O_1.
+        // The given order is the labelling; make it clockwise on screen, keeping O_1. The
+        // convex order (clockwise) must be the given one or its reverse, up to rotation.
         let c = fits.map(|f| f.center);
-        let cross = (c[1].u - c[0].u) * (c[2].v - c[1].v) - (c[1].v - c[0].v) * (c[2].u - c[1].u);
-        if order_convex([0, 1, 2, 3], &c).is_none() && order_convex([0, 3, 2, 1], &c).is_none() {
-            return Err(TargetError::BadPoints(
-                "the four dots are not the corners of a convex quadrilateral, in order".into(),
-            ));
-        }
-        if cross < 0.0 {
-            fits = [fits[0], fits[3], fits[2], fits[1]];
+        let around = order_convex([0, 1, 2, 3], &c).map(|o| {
+            let start = o.iter().position(|&k| k == 0).unwrap_or(0);
+            [0, 1, 2, 3].map(|k| o[(k + start) % 4])
+        });
+        match around {
+            Some([0, 1, 2, 3]) => {}
+            Some([0, 3, 2, 1]) => fits = [fits[0], fits[3], fits[2], fits[1]],
+            _ => {
+                return Err(TargetError::BadPoints(
+                    "the four dots are not the corners of a convex quadrilateral, in order".into(),
+                ))
+            }
         }
     }
     // Against a layout, the labellings it allows (a layout without symmetry: one), the
@@ -789,8 +802,13 @@ fn scan_markers(image: &GrayImage, prior: &MarkerPrior) -> Result<Vec<SeenMarker
         for (id, corners) in aruco::detect_markers_with(image, dictionary, correction)? {
             // Read again: a marker of another grid decoded by chance has mixed cells, and
             // of two dictionaries of one grid the one with fewer wrong bits is the marker's.
-            let Some(errors) = bit_errors(image, dictionary, id, &corners)? else {
-                continue;
+            let errors = match correction {
+                // A named dictionary is trusted as OpenCV decodes it (as tracking does).
+                None => 0,
+                Some(_) => match bit_errors(image, dictionary, id, &corners)? {
+                    Some(e) => e,
+                    None => continue,
+                },
             };
             let same = |m: &(SeenMarker, usize)| {
                 m.0.corners
@@ -887,7 +905,16 @@ fn teach_marker(
         .collect();
     let ordered = match points {
         Some(p) => {
-            let mut w = wanted;
+            // Only markers whose corners the points are near, nearest first.
+            let side = |m: &SeenMarker| {
+                m.corners[0]
+                    .distance(&m.corners[1])
+                    .max(m.corners[1].distance(&m.corners[2]))
+            };
+            let mut w: Vec<SeenMarker> = wanted
+                .into_iter()
+                .filter(|m| hint_distance(m, p) / 4.0 <= HINT_MARKER_SIDES * side(m))
+                .collect();
             w.sort_by(|a, b| hint_distance(a, p).total_cmp(&hint_distance(b, p)));
             w
         }
