@@ -173,22 +173,20 @@ fn conic_consistency(
 }
 
 /// [`conic_consistency`] against a known layout: the dots' conics under the homography of
-/// the layout's centres onto `centers`. Returns the score and that homography.
-pub(crate) fn layout_consistency(
+/// the layout's centres onto `centers` (in label order).
+fn layout_consistency(
     centers: &[PixelPoint; 4],
     covariances: &[Matrix2<f64>; 4],
     layout: &DiskLayout,
-    log_scale_range: (f64, f64),
-    max_residual: f64,
-    max_shape: f64,
-) -> Option<(f64, Mat3)> {
+    tolerances: ((f64, f64), f64, f64),
+) -> Option<f64> {
     let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
     let h = square_to_quad(centers)? * square_to_quad(&plate)?.try_inverse()?;
     let mut predicted = [Matrix2::zeros(); 4];
     for (p, &corner) in predicted.iter_mut().zip(&layout.corners) {
         *p = ellipse_from_conic(&crate::geometry::conic::image_conic(&h, corner, layout.radius)?)?.1;
     }
-    conic_consistency(&predicted, covariances, log_scale_range, max_residual, max_shape).map(|s| (s, h))
+    conic_consistency(&predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
 }
 
 /// The cyclic labellings `s` of four dots in convex order (label `k` is dot `(k + s) % 4`)
@@ -208,11 +206,9 @@ pub(crate) fn layout_scores(
                 &[0, 1, 2, 3].map(|k| centers[shifted(k)]),
                 &[0, 1, 2, 3].map(|k| covariances[shifted(k)]),
                 layout,
-                tolerances.0,
-                tolerances.1,
-                tolerances.2,
+                tolerances,
             )
-            .map(|(score, _)| (s, score))
+            .map(|score| (s, score))
         })
         .collect();
     scores.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -250,6 +246,9 @@ fn model_consistency(
     conic_consistency(&predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
 }
 
+/// Two blobs can be two of the dots when their metric distances lie within these factors
+/// of the shortest and longest between the model's dots (perspective changes them).
+pub(crate) const METRIC_RANGE_FACTORS: (f64, f64) = (0.35, 2.2);
 /// Outline moments run through boundary pixel centres: a little small.
 pub(crate) const OUTLINE_TOLERANCES: ((f64, f64), f64, f64) = ((-0.9, 0.3), 0.3, 0.08);
 /// Gray-level fits.
@@ -296,7 +295,7 @@ fn metric_range(desired: &[DiskFit; 4]) -> Option<(f64, f64)> {
             }
         }
     }
-    (lo.is_finite() && hi > 0.0).then_some((0.35 * lo, 2.2 * hi))
+    (lo.is_finite() && hi > 0.0).then_some((METRIC_RANGE_FACTORS.0 * lo, METRIC_RANGE_FACTORS.1 * hi))
 }
 
 fn detect_disks(
@@ -388,14 +387,12 @@ fn detect_disks(
                 .map(|score| (s, score))
             })
             .collect();
-        let Some(best) = scores.iter().map(|s| s.1).reduce(f64::min) else {
+        let mut scores = scores;
+        scores.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let equal = equally_good(&scores);
+        if equal.is_empty() {
             continue;
-        };
-        let equal: Vec<usize> = scores
-            .iter()
-            .filter(|(_, score)| *score <= EQUAL_SCORE_FACTOR * best + SCORE_FLOOR)
-            .map(|(s, _)| *s)
-            .collect();
+        }
         let c = fits.map(|f| f.center);
         let mark = if marked {
             // The plane's line from the points in a labelling that fits (it is the same

@@ -24,7 +24,7 @@
 
 use super::detect::{
     blobs, corrected_centers, equally_good, layout_scores, mark_position, measure, order_convex, Blob, FIT_TOLERANCES,
-    OUTLINE_TOLERANCES,
+    METRIC_RANGE_FACTORS, OUTLINE_TOLERANCES,
 };
 use super::marker::refine_corners;
 use super::moments::DiskFit;
@@ -355,7 +355,7 @@ fn pair_table(found: &[Blob], layout: Option<&DiskLayout>) -> Vec<bool> {
             .collect();
         let lo = distances.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = distances.iter().copied().fold(0.0, f64::max);
-        (LAYOUT_METRIC_RANGE.0 * lo, LAYOUT_METRIC_RANGE.1 * hi)
+        (METRIC_RANGE_FACTORS.0 * lo, METRIC_RANGE_FACTORS.1 * hi)
     });
     let mut table = vec![false; n * n];
     for i in 0..n {
@@ -385,9 +385,6 @@ fn pair_table(found: &[Blob], layout: Option<&DiskLayout>) -> Vec<bool> {
     table
 }
 
-/// With a layout: the metric distances of two dots lie within these factors of the
-/// layout's shortest and longest (perspective changes them).
-const LAYOUT_METRIC_RANGE: (f64, f64) = (0.35, 2.2);
 /// Without a layout: two dots are at least this far apart in each other's metric.
 const MIN_METRIC_DISTANCE: f64 = 5.0;
 /// The cube roots of the areas of four coplanar equal circles' images are an affine
