@@ -302,17 +302,26 @@ impl Session {
     }
 }
 
-/// Teach the pipeline the desired view of `world` from its own rendered image
-/// (`noise_index` selects the noise realization: 0 for a scenario's own goal).
+/// Frames of the still camera at the goal whose mean is taught: a single desired frame's
+/// noise would move the goal (`avs_vision::pipeline::mean_frame`).
+pub const TEACH_FRAMES: u64 = 16;
+
+/// Teach the pipeline the desired view of `world` from the mean of [`TEACH_FRAMES`] of its
+/// rendered images (`teaching` selects their noise realizations: 0 for a scenario's own
+/// goal, `k` for the goal moved the `k`-th time; none is a run frame's).
 fn teach(
     spec: &RunSpec,
     world: &World,
     camera: &TrueCamera,
     params: &avs_sim::RenderParams,
-    noise_index: u64,
+    teaching: u64,
 ) -> Result<Pipeline, RunError> {
-    let index = if noise_index == 0 { 0 } else { u64::MAX - noise_index };
-    let desired = avs_sim::render(world, camera, &world.desired_from_world, params, index);
+    let indices: Vec<u64> = (0..TEACH_FRAMES)
+        .map(|k| u64::MAX - (teaching * TEACH_FRAMES + k))
+        .collect();
+    let frames = avs_sim::render_still(world, camera, &world.desired_from_world, params, &indices);
+    let desired =
+        pipeline::mean_frame(&frames).map_err(|e| RunError::Teach(spec.scenario.name.clone(), e.to_string()))?;
     let mut stages = pipeline::Params::default();
     stages.signals.servo_point = spec.servo_point;
     Pipeline::teach(&desired, &spec.scenario.target_prior(), None, stages)

@@ -503,3 +503,61 @@ fn draw(image: &image::GrayImage, families: &[avs_vision::vanishing::Family], pa
     }
     out.save(path).unwrap();
 }
+
+/// The mean rotation error of the measured `R_bar` (before it is made a conjugate
+/// rotation) over `frames` noisy frames at the goal itself, degrees: `R_bar` there is
+/// `A exp([b]x) A^-1` for a small `b`, and `b = vee(skew(A^-1 R_bar A))` to first order.
+fn bias_at_goal(pipeline: &mut avs_vision::pipeline::Pipeline, frames: &[image::GrayImage], a: &Mat3) -> (f64, usize) {
+    let a_inv = a.try_inverse().unwrap();
+    let mut sum = Vec3::zeros();
+    let mut n = 0;
+    for f in frames {
+        let Some(Ok(est)) = pipeline.process(f).vanishing.map(|v| v.estimate) else {
+            continue;
+        };
+        let m = a_inv * est.rotation.measured * a - Mat3::identity();
+        let skew = (m - m.transpose()) / 2.0;
+        sum += Vec3::new(skew[(2, 1)], skew[(0, 2)], skew[(1, 0)]);
+        n += 1;
+    }
+    ((sum / n.max(1) as f64).norm().to_degrees(), n)
+}
+
+#[test]
+fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
+    // Trial 11 of the seed-1 pixel study: a 315 px camera, the floor world's oblique line
+    // families, sensor noise 2 gray levels. Every frame is compared with the desired one,
+    // so the desired frame's own noise is a bias at the goal that no averaging over later
+    // frames removes; the mean of 16 desired frames has about a quarter of it.
+    use avs::closed_loop::{Measure, TEACH_FRAMES};
+    let params = avs::study::StudyParams {
+        measure: Measure::Pixels,
+        ..Default::default()
+    };
+    let scenario = avs::study::Trial::draw(&params, 11).unwrap().scenario(&params).unwrap();
+    let (world, camera, render_params) = (
+        scenario.world().unwrap(),
+        scenario.true_camera(),
+        scenario.render_params(),
+    );
+    let a = camera.true_intrinsics().matrix();
+    let at_goal = |indices: std::ops::Range<u64>| {
+        let indices: Vec<u64> = indices.collect();
+        avs_sim::render_still(&world, &camera, &world.desired_from_world, &render_params, &indices)
+    };
+    let later = at_goal(100..124);
+    let teach = |desired: &image::GrayImage| {
+        avs_vision::pipeline::Pipeline::teach(desired, &scenario.target_prior(), None, Default::default())
+            .unwrap()
+            .0
+    };
+    let single = at_goal(0..1);
+    let (single_bias, n1) = bias_at_goal(&mut teach(&single[0]), &later, &a);
+    let mean = avs_vision::pipeline::mean_frame(&at_goal(1000..1000 + TEACH_FRAMES)).unwrap();
+    let (mean_bias, n16) = bias_at_goal(&mut teach(&mean), &later, &a);
+    eprintln!("R_bar bias at the goal: one desired frame {single_bias:.3} deg ({n1} frames), mean of {TEACH_FRAMES} {mean_bias:.3} deg ({n16} frames)");
+    assert!(n1 >= 20 && n16 >= 20, "R_bar in {n1} and {n16} of 24 frames");
+    // Measured 0.257 and 0.072 degrees (the loop's rotation criterion is 0.05).
+    assert!(single_bias > 0.2, "one desired frame: {single_bias} deg");
+    assert!(mean_bias < 0.1, "mean of {TEACH_FRAMES}: {mean_bias} deg");
+}

@@ -107,3 +107,34 @@ pub fn render(
     let radiance = raster::radiance(world, camera, camera_from_world, params);
     sensor::expose(radiance, camera, params, frame_index)
 }
+
+/// Render frames of a still camera, one per noise realization in `frame_indices`: the
+/// scene is traced once and only the sensor acts per frame (each frame is the one
+/// [`render`] gives for its index).
+///
+/// ```
+/// use avs_sim::{render, render_still, scenario::Scenario, RenderParams, TrueCamera};
+///
+/// let world = Scenario::load("default")?.world()?;
+/// let camera = TrueCamera::new(160, 120, [200.0, 0.0, 200.0, 80.0, 60.0]);
+/// let params = RenderParams { noise_sigma: 2.0, ..RenderParams::default() };
+/// let pose = world.desired_from_world;
+/// let frames = render_still(&world, &camera, &pose, &params, &[3, 4]);
+/// assert_eq!(frames[0], render(&world, &camera, &pose, &params, 3));
+/// assert_eq!(frames[1], render(&world, &camera, &pose, &params, 4));
+/// assert_ne!(frames[0], frames[1], "two noise realizations");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub fn render_still(
+    world: &World,
+    camera: &TrueCamera,
+    camera_from_world: &Pose,
+    params: &RenderParams,
+    frame_indices: &[u64],
+) -> Vec<GrayImage> {
+    let radiance = raster::radiance(world, camera, camera_from_world, params);
+    frame_indices
+        .iter()
+        .map(|&k| sensor::expose(radiance.clone(), camera, params, k))
+        .collect()
+}

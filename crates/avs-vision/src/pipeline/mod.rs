@@ -21,7 +21,10 @@
 //! stages still run on what they have (a frame without `R_bar` still has its points and
 //! `G_n`). Nothing here knows the intrinsics.
 
+mod mean;
 pub mod record;
+
+pub use mean::{mean_frame, MeanFrameError};
 
 use crate::fiducial::{self, Observation, TargetError, TargetModel, TargetPrior, Tracker};
 use crate::vanishing::{self, Estimator, FrameResult, Reference, TargetPlane, VanishingError};
