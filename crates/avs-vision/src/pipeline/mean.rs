@@ -2,10 +2,9 @@
 //!
 //! The desired view is measured once and every later frame is compared with it, so the
 //! noise of the one desired frame is not averaged out by the loop: it moves the goal. On
-//! the pixel study a single desired frame biased `R_bar` at the goal by up to 0.6 degrees
-//! (a 315 px camera, sensor noise of 2 gray levels); the mean of 16 frames brought that
-//! to 0.07 (`BENCHMARKS.md`, "Teaching from the mean of frames"). A camera held at the
-//! goal gives such frames for free.
+//! the pixel study's trial 11 (a 315 px camera, sensor noise of 2 gray levels) a single
+//! desired frame biased `R_bar` at the goal by 0.26 degrees, the mean of 16 frames by 0.07
+//! (`tests/stages/vanishing.rs`). A camera held at the goal gives such frames for free.
 
 use image::GrayImage;
 
