@@ -479,6 +479,12 @@ fn marker_world(seed: u64) -> World {
 }
 
 fn marker_world_of(seed: u64, dictionary: MarkerDictionary, id: u32) -> World {
+    marker_world_with(seed, dictionary, id, Polarity::Dark)
+}
+
+/// A marker on a wall; `Polarity::Light` is a light marker on a dark plate (every cell
+/// inverted).
+fn marker_world_with(seed: u64, dictionary: MarkerDictionary, id: u32, polarity: Polarity) -> World {
     let bits = avs_vision::bridge::aruco::marker_bits(dictionary, id).unwrap();
     World::build(
         &WorldSpec {
@@ -490,7 +496,7 @@ fn marker_world_of(seed: u64, dictionary: MarkerDictionary, id: u32) -> World {
             desired_rotation: Vec3::zeros(),
         },
         TargetSpec::square(SIDE, TargetKind::Marker { bits }),
-        Polarity::Dark,
+        polarity,
     )
 }
 
@@ -520,6 +526,29 @@ fn marker_corners_from_edge_lines_are_sub_pixel_accurate() {
         );
         assert_eq!(acc.failures, 0, "{name}");
         assert!(acc.rms <= tolerance, "{name}: RMS {} px", acc.rms);
+    }
+}
+
+#[test]
+fn light_markers_on_dark_plates_are_found_and_measured() {
+    // Every cell inverted: OpenCV decodes it only when asked to, the border's edge falls
+    // outward instead of rising, and read cell by cell every bit is the other way. With
+    // the dictionary named, and with a marker of any dictionary (every one scanned).
+    let world = |s| marker_world_with(s, MarkerDictionary::AprilTag36h11, 17, Polarity::Light);
+    let noisy = RenderParams {
+        noise_sigma: 2.0,
+        blur_sigma_px: 0.8,
+        ..RenderParams::default()
+    };
+    let any_marker = TargetPrior::Marker(MarkerPrior::default());
+    for (name, prior) in [("named", &MARKER), ("any dictionary", &any_marker)] {
+        let acc = detection_accuracy(40, 5100, noisy, world, prior);
+        eprintln!(
+            "light marker, {name}: RMS {:.4} px, worst {:.4} px, {} failures of 40",
+            acc.rms, acc.worst, acc.failures
+        );
+        assert_eq!(acc.failures, 0, "{name}");
+        assert!(acc.rms <= 0.05, "{name}: RMS {} px", acc.rms);
     }
 }
 

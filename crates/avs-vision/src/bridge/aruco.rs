@@ -109,6 +109,8 @@ pub(crate) fn detect_markers_with(
     let mut corners: Vector<Vector<Point2f>> = Vector::new();
     let mut ids: Vector<i32> = Vector::new();
     let mut params = aruco::DetectorParameters::create().cv("DetectorParameters")?;
+    // A light marker on a dark plate (every cell inverted) is a marker too.
+    params.set_detect_inverted_marker(true);
     params.set_corner_refinement_method(aruco::CORNER_REFINE_NONE);
     // A marker printed with a one-cell white margin on a darker surface gives two nested
     // quadrilaterals a cell apart. The default (5% of the perimeter, i.e. a fifth of a

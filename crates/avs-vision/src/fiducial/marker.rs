@@ -69,7 +69,7 @@ const MIN_SIDE_POINTS: usize = 4;
 const OUTLIER_FLOOR_PX: f64 = 0.15;
 
 /// Measured corners of a marker from approximate ones (in order, clockwise on screen),
-/// dark border on a light surround. `cells` is the marker's cells per side.
+/// dark border on a light surround or (inverted) light on dark. `cells` is the marker's cells per side.
 pub(crate) fn refine_corners(
     image: &GrayImage,
     approx: &[PixelPoint; 4],
@@ -137,8 +137,8 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
     let step = PROFILE_STEP;
     let m = (w / step).round() as i64;
     let samples = ((len * SIDE_COVERED / PROFILE_SPACING_PX) as usize).clamp(SIDE_PROFILES.0, SIDE_PROFILES.1);
-    let mut points = Vec::with_capacity(samples);
-    let mut contrast_sum = 0.0;
+    // (signed contrast, edge point) of every profile with a step.
+    let mut steps = Vec::with_capacity(samples);
     let mut profile = vec![0.0; (2 * m + 1) as usize];
     for s in 0..samples {
         let f = 0.5 * (1.0 - SIDE_COVERED) + SIDE_COVERED * (s as f64 + 0.5) / samples as f64;
@@ -147,17 +147,22 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
             let t = (i as i64 - m) as f64 * step;
             *slot = bilinear(image, PixelPoint::new(pu + t * nu, pv + t * nv)).ok_or(EdgeError::OutOfImage)?;
         }
-        // Dark border inside, light surround outside: the step rises outward.
         let Some(edge) = locate_step(&profile, step, MIN_EDGE_CONTRAST) else {
             continue;
         };
-        if edge.contrast < 0.0 || edge.offset.abs() > w {
+        if edge.offset.abs() > w {
             continue;
         }
-        let (contrast, t_e) = (edge.contrast, edge.offset);
-        contrast_sum += contrast;
-        points.push((pu + t_e * nu, pv + t_e * nv));
+        steps.push((edge.contrast, (pu + edge.offset * nu, pv + edge.offset * nv)));
     }
+    // Dark border inside a light surround, the step rising outward; or a light (inverted)
+    // marker on a dark surround, falling. The side's edge is the steps of the majority's
+    // sign (a step of the other sign is a cell's edge or clutter).
+    let rising = steps.iter().filter(|s| s.0 > 0.0).count();
+    let outward_rise = 2 * rising >= steps.len();
+    let kept: Vec<&(f64, (f64, f64))> = steps.iter().filter(|s| (s.0 > 0.0) == outward_rise).collect();
+    let points: Vec<(f64, f64)> = kept.iter().map(|s| s.1).collect();
+    let contrast_sum: f64 = kept.iter().map(|s| s.0.abs()).sum();
     if points.len() < samples / 2 || points.len() < MIN_SIDE_POINTS {
         let mean = if points.is_empty() {
             0.0
