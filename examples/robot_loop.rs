@@ -7,7 +7,7 @@
 //! The loop is the whole job:
 //!
 //! ```text
-//! teach: desired = robot.camera() at the goal; pipeline = Pipeline::teach(desired)
+//! teach: desired = mean_frame(16 x robot.camera_at_goal()); pipeline = Pipeline::teach(desired)
 //! loop { frame = robot.camera(); out = pipeline.process(frame);
 //!        twist = controller.command(out.signals); robot.send_twist(twist, dt) }
 //! ```
@@ -29,7 +29,7 @@ use avs_core::control::{self, CommandStatus, ControllerKind, ControllerParams};
 use avs_core::geometry::Twist;
 use avs_core::signals::{Signals, Status};
 use avs_vision::fiducial::TargetPrior;
-use avs_vision::pipeline::{Params, Pipeline};
+use avs_vision::pipeline::{mean_frame, Params, Pipeline};
 use std::process::ExitCode;
 
 /// Converged: every target point within this distance of its desired position, pixels.
@@ -40,6 +40,8 @@ const SETTLE_FRAMES: usize = 30;
 const PRINT_EVERY: usize = 15;
 /// Give up after this much robot time, seconds.
 const BUDGET_S: f64 = 12.0;
+/// Frames of the camera held at the goal whose mean is taught.
+const TEACH_FRAMES: u64 = 16;
 
 /// The measured image error of a frame: `max_i |p_i - p_i*|`, pixels (`None`: the
 /// target points were not measured).
@@ -63,8 +65,16 @@ fn main() -> ExitCode {
     };
     let dt = robot.frame_period_s();
 
-    // Teach once, at the goal: put the camera where it must end and grab a frame.
-    let desired = robot.camera_at_goal();
+    // Teach once, at the goal: put the camera where it must end and grab a few frames.
+    // Their mean keeps one frame's sensor noise out of the goal.
+    let still: Vec<image::GrayImage> = (0..TEACH_FRAMES).map(|k| robot.camera_at_goal(k)).collect();
+    let desired = match mean_frame(&still) {
+        Ok(mean) => mean,
+        Err(e) => {
+            eprintln!("robot_loop: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
     let (mut pipeline, taught) = match Pipeline::teach(&desired, &TargetPrior::Auto, None, Params::default()) {
         Ok(taught) => taught,
         Err(e) => {
@@ -160,14 +170,15 @@ impl SimulatedRobot {
         1.0 / self.fps
     }
 
-    /// A frame taken with the camera at the goal (on a real robot: jog it there, grab one).
-    fn camera_at_goal(&self) -> image::GrayImage {
+    /// The `k`-th frame taken with the camera held at the goal (on a real robot: jog it
+    /// there, grab frames); its sensor noise is none of the run's frames'.
+    fn camera_at_goal(&self, k: u64) -> image::GrayImage {
         avs_sim::render(
             &self.world,
             &self.camera,
             &self.world.desired_from_world,
             &self.render,
-            0,
+            u64::MAX - k,
         )
     }
 
