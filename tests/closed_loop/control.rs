@@ -386,6 +386,49 @@ fn adaptive_with_zero_estimates_turns_about_a_u_not_u() {
 }
 
 #[test]
+fn the_gain_schedule_rescales_time_near_the_goal() {
+    // The scheduled law's twist and its estimates' first step are k(|e|) times the
+    // unscheduled law's, k the schedule's factor at |(theta_bar u_bar', e_v')|: about 2.5
+    // at 0.3 degrees and 2 mm from the goal, 1 (within 1e-6) far away.
+    let (camera, world) = default_world();
+    let dt = 1.0 / 30.0;
+    let s = conditioning_for(camera.width, camera.height);
+    for (pose, k_range) in [
+        (
+            Pose::from_rotation_vector(Vec3::new(0.003, -0.002, 0.004), Vec3::new(0.002, -0.001, 0.001)),
+            (2.0, 3.0),
+        ),
+        (
+            Pose::from_rotation_vector(Vec3::new(0.2, -0.3, 0.6), Vec3::new(0.05, -0.04, 0.1)),
+            (1.0, 1.0 + 1e-6),
+        ),
+    ] {
+        let signals = ideal::signals(&Truth::new(&camera, &world, &pose), SERVO);
+        let scheduled = avs_core::control::AdaptiveGains::default();
+        let schedule = scheduled.schedule;
+        let plain = avs_core::control::AdaptiveGains {
+            schedule: avs_core::control::GainSchedule::NONE,
+            ..scheduled.clone()
+        };
+        let mut a = Adaptive::new(scheduled, no_limits(), camera.width, camera.height);
+        let mut b = Adaptive::new(plain, no_limits(), camera.width, camera.height);
+        let (ca, cb) = (a.command(&signals, dt), b.command(&signals, dt));
+        let u_c = s.apply(&signals.u_bar.unwrap());
+        let e = u_c * (signals.theta_bar.unwrap() / u_c.norm());
+        let ev = signals.e_v.unwrap();
+        let e_v = Vec3::new(ev[0] / s.scale, ev[1] / s.scale, ev[2]);
+        let k = schedule.factor(e.norm().hypot(e_v.norm()));
+        assert!(k >= k_range.0 && k <= k_range.1, "k = {k}");
+        assert!((ca.twist.v - cb.twist.v * k).norm() <= 1e-12 * ca.twist.v.norm());
+        assert!((ca.twist.w - cb.twist.w * k).norm() <= 1e-12 * ca.twist.w.norm());
+        // One Euler step from zero estimates: k times the unscheduled one.
+        let (sa, sb) = (a.adaptive_state().unwrap(), b.adaptive_state().unwrap());
+        assert!((sa.phi_norm() - k * sb.phi_norm()).abs() <= 1e-9 * sa.phi_norm());
+        assert!((sa.eta_norm() - k * sb.eta_norm()).abs() <= 1e-9 * sa.eta_norm());
+    }
+}
+
+#[test]
 fn adaptive_estimates_take_one_euler_step_of_38_and_40_and_frozen_ones_do_not() {
     let (camera, world) = default_world();
     let pose = Pose::from_rotation_vector(Vec3::new(0.2, -0.3, 0.6), Vec3::new(0.05, -0.04, 0.1));

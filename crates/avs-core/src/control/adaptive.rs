@@ -38,7 +38,7 @@
 //! `s >= 0` and keep their sign. Scaling `v_c` alone, or clipping components, would not.
 
 use super::regressors::{self, RegressorPoint};
-use super::{Command, CommandStatus, Controller, Saturation};
+use super::{Command, CommandStatus, Controller, GainSchedule, Saturation};
 use crate::geometry::{Conditioning, PixelPoint, Vec3};
 use crate::signals::{Signals, Status};
 
@@ -66,6 +66,8 @@ pub struct AdaptiveGains {
     pub phi2_0: [f64; 13],
     /// Initial `phi^_3`.
     pub phi3_0: [f64; 5],
+    /// The factor on the whole loop by the size of the error (`super::schedule`).
+    pub schedule: GainSchedule,
 }
 
 impl Default for AdaptiveGains {
@@ -81,6 +83,7 @@ impl Default for AdaptiveGains {
             phi1_0: [0.0; 15],
             phi2_0: [0.0; 13],
             phi3_0: [0.0; 5],
+            schedule: GainSchedule::default(),
         }
     }
 }
@@ -273,7 +276,9 @@ impl Controller for Adaptive {
         let v2 = (g.translation[1] * e_v[1] + regressors::dot(&y2, &st.phi2_hat)) / p.alpha;
         let y1 = regressors::y1(&p, v2, v3, &w);
         let v1 = (g.translation[0] * e_v[0] + regressors::dot(&y1, &st.phi1_hat)) / p.alpha;
-        let cmd = self.saturation.apply(Vec3::new(v1, v2, v3), w);
+        // The schedule's factor, then the saturation's: both rescale time.
+        let scale = g.schedule.factor(e.norm().hypot(e_v.norm()));
+        let cmd = self.saturation.apply(Vec3::new(v1, v2, v3) * scale, w * scale);
         let s = match cmd.status {
             CommandStatus::Ok => 1.0,
             CommandStatus::Saturated(s) => s,
@@ -281,8 +286,8 @@ impl Controller for Adaptive {
         };
         if !self.frozen && dt > 0.0 && dt.is_finite() {
             // (38) and (40) with the applied twist: every regressor is linear in it, so
-            // the rates are s times those of the unsaturated law.
-            let k = dt * s;
+            // the rates are scale * s times those of the law as computed.
+            let k = dt * scale * s;
             let mut next = self.state.clone();
             next.eta_hat[0] -= k * g.eta_update[0] * e[1] * w1;
             next.eta_hat[1] -= k * g.eta_update[1] * e[2] * w1;

@@ -22,11 +22,13 @@ pub mod adaptive;
 pub mod baseline;
 pub mod ibvs;
 pub mod regressors;
+pub mod schedule;
 pub mod two_half_d;
 
 pub use adaptive::{Adaptive, AdaptiveGains, AdaptiveState};
 pub use baseline::{BaselineParams, DepthEstimate, NominalCalibration};
 pub use ibvs::Ibvs;
+pub use schedule::GainSchedule;
 pub use two_half_d::TwoHalfD;
 
 use crate::geometry::{Twist, Vec3};

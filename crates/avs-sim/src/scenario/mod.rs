@@ -192,6 +192,10 @@ pub struct ControllerSection {
     pub max_speed_m_s: f64,
     /// Largest camera rotation rate, degrees/s.
     pub max_rate_deg_s: f64,
+    /// The gain schedule's factor at the goal, `k_0` (1: none).
+    pub schedule_at_goal: f64,
+    /// The error at which the schedule's factor is halfway to 1, `e_half`.
+    pub schedule_half_error: f64,
 }
 
 impl Default for ControllerSection {
@@ -199,6 +203,8 @@ impl Default for ControllerSection {
         let g = avs_core::control::AdaptiveGains::default();
         let s = avs_core::control::Saturation::default();
         Self {
+            schedule_at_goal: g.schedule.at_goal,
+            schedule_half_error: g.schedule.half_error,
             rotation_gains: g.rotation,
             eta_update_gains: g.eta_update,
             translation_gains: g.translation,
@@ -652,6 +658,10 @@ impl Scenario {
             phi1_0: initial_or(&c.phi1_initial, defaults.phi1_0),
             phi2_0: initial_or(&c.phi2_initial, defaults.phi2_0),
             phi3_0: initial_or(&c.phi3_initial, defaults.phi3_0),
+            schedule: avs_core::control::GainSchedule {
+                at_goal: c.schedule_at_goal,
+                half_error: c.schedule_half_error,
+            },
         };
         let b = &self.baseline;
         ControllerParams {
@@ -738,7 +748,7 @@ mod tests {
     fn controller_and_baseline_tables_map_to_the_parameters() {
         let text = format!(
             "{MINIMAL}[controller]\nrotation_gains = [1, 2, 3]\nphi2_update_gains = 0.5\n\
-             phi3_update_gains = [1, 2, 3, 4, 5]\nphi3_initial = [0, 0, 0, 0, 0.25]\nmax_rate_deg_s = 45\n\
+             phi3_update_gains = [1, 2, 3, 4, 5]\nphi3_initial = [0, 0, 0, 0, 0.25]\nmax_rate_deg_s = 45\nschedule_at_goal = 2\n\
              [baseline]\na_hat = [700, 0, 710, 300, 200]\ndepth = \"mean\"\n"
         );
         let s = Scenario::parse(&text, "x").unwrap();
@@ -748,6 +758,8 @@ mod tests {
         assert_eq!(p.adaptive.phi3_update, [1.0, 2.0, 3.0, 4.0, 5.0]);
         assert_eq!(p.adaptive.phi3_0[4], 0.25);
         assert!((p.saturation.max_rate - 45f64.to_radians()).abs() < 1e-15);
+        assert_eq!(p.adaptive.schedule.at_goal, 2.0);
+        assert_eq!(p.adaptive.schedule.half_error, 0.02);
         assert_eq!(p.baseline.nominal.unwrap().0.a, [700.0, 0.0, 710.0, 300.0, 200.0]);
         assert_eq!(p.baseline.depth, avs_core::control::DepthEstimate::Mean);
         // Z_hat* defaults to 1.25 times the true desired distance.
@@ -762,6 +774,7 @@ mod tests {
                 "controller.rotation_gains[1]",
             ),
             ("[controller]\nphi2_initial = [1]\n", "controller.phi2_initial"),
+            ("[controller]\nschedule_at_goal = 0.5\n", "controller.schedule_at_goal"),
             ("[baseline]\na_hat = [0, 0, 800, 320, 240]\n", "baseline.a_hat[0]"),
             ("[baseline]\ndepth = \"far\"\n", "depth"),
         ] {

@@ -334,6 +334,18 @@ const CHECKS: &[Check] = &[
         "must be in (0, 1000]",
     ),
     range(
+        "controller.schedule_at_goal",
+        One(|s| s.controller.schedule_at_goal),
+        Closed(1.0, 10.0),
+        "must be in [1, 10] (1: no schedule)",
+    ),
+    range(
+        "controller.schedule_half_error",
+        One(|s| s.controller.schedule_half_error),
+        OpenClosed(0.0, 10.0),
+        "must be in (0, 10]",
+    ),
+    range(
         "baseline.a_hat[0]",
         Optional(|s| s.baseline.a_hat.map(|a| a[0])),
         FOCAL,
