@@ -561,3 +561,47 @@ fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
     assert!(single_bias > 0.2, "one desired frame: {single_bias} deg");
     assert!(mean_bias < 0.1, "mean of {TEACH_FRAMES}: {mean_bias} deg");
 }
+
+#[test]
+fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
+    // Trial 1 of the seed-1 pixel study (a 759 px camera, the floor world's two tile
+    // families seen obliquely): at the goal itself the better off-plane pair is known to
+    // 0.33 degrees (0.22 in the desired image, 0.25 in the frame). A labelling seed needs
+    // one pair known to strong_sigma; at 0.25 degrees no frame had R_bar (0 of 24), at the
+    // default 0.4 every one has, within 0.05 degrees of the identity.
+    use avs::closed_loop::{Measure, TEACH_FRAMES};
+    let params = avs::study::StudyParams {
+        measure: Measure::Pixels,
+        ..Default::default()
+    };
+    let scenario = avs::study::Trial::draw(&params, 1).unwrap().scenario(&params).unwrap();
+    let (world, camera, render_params) = (
+        scenario.world().unwrap(),
+        scenario.true_camera(),
+        scenario.render_params(),
+    );
+    let at_goal = |indices: std::ops::Range<u64>| {
+        let indices: Vec<u64> = indices.collect();
+        avs_sim::render_still(&world, &camera, &world.desired_from_world, &render_params, &indices)
+    };
+    let desired = avs_vision::pipeline::mean_frame(&at_goal(1000..1000 + TEACH_FRAMES)).unwrap();
+    let later = at_goal(100..124);
+    let with_strong_sigma = |strong_sigma: f64| {
+        let mut stages = avs_vision::pipeline::Params::default();
+        stages.vanishing.strong_sigma = strong_sigma;
+        let (mut pipeline, _) =
+            avs_vision::pipeline::Pipeline::teach(&desired, &scenario.target_prior(), None, stages).unwrap();
+        let thetas: Vec<f64> = later
+            .iter()
+            .filter_map(|f| pipeline.process(f).signals.theta_bar)
+            .collect();
+        (thetas.len(), thetas.iter().fold(0.0f64, |a, t| a.max(t.to_degrees())))
+    };
+    let (strict, _) = with_strong_sigma(0.25);
+    let default_sigma = Params::default().strong_sigma;
+    let (found, worst) = with_strong_sigma(default_sigma);
+    eprintln!("R_bar at the goal: strong_sigma 0.25 in {strict} of 24 frames, {default_sigma} in {found} (worst {worst:.4} deg)");
+    assert_eq!(strict, 0, "the stricter seed rule");
+    assert_eq!(found, 24, "strong_sigma {default_sigma}");
+    assert!(worst < 0.05, "{worst} deg");
+}

@@ -91,7 +91,9 @@ pub struct Params {
     /// pixel coordinates, not 3D angles, which would need the intrinsics.)
     pub in_plane_tolerance: f64,
     /// A mode (b) labelling seed needs one pair at least this certain (combined standard
-    /// deviation, degrees).
+    /// deviation, degrees). 0.4: the floor world's oblique tile families seen by a 759 px
+    /// camera have their better pair at 0.33 at the goal itself, and at 0.25 no frame there
+    /// was labelled (`tests/stages/vanishing.rs`).
     pub strong_sigma: f64,
     /// Vanishing points less certain than this (standard deviation, degrees) are not labelled.
     pub max_pair_sigma: f64,
@@ -142,7 +144,7 @@ impl Default for Params {
             max_families: 8,
             seed: 7,
             in_plane_tolerance: 0.5,
-            strong_sigma: 0.25,
+            strong_sigma: 0.4,
             max_pair_sigma: 1.0,
             match_tolerance: 0.1,
             mode_agreement: 1.0,
