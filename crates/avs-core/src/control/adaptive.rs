@@ -36,6 +36,8 @@
 //! updating with the applied (scaled) twist multiplies every rate of the closed loop,
 //! plant and estimates alike, by `s`: the Lyapunov derivatives (47) and (54) are scaled by
 //! `s >= 0` and keep their sign. Scaling `v_c` alone, or clipping components, would not.
+//! The gain schedule ([`super::schedule`]) is the same rescaling by a factor `k >= 1` that
+//! grows as the error shrinks; the twist is scaled by `k` first, then saturated.
 
 use super::regressors::{self, RegressorPoint};
 use super::{Command, CommandStatus, Controller, GainSchedule, Saturation};
@@ -43,7 +45,7 @@ use crate::geometry::{Conditioning, PixelPoint, Vec3};
 use crate::signals::{Signals, Status};
 
 /// Gains and initial estimates of (37)-(40). The defaults converge on every built-in
-/// scenario (README, "Controller").
+/// scenario on pixels (`BENCHMARKS.md`, "Closed loop on rendered pixels").
 #[derive(Debug, Clone, PartialEq)]
 pub struct AdaptiveGains {
     /// `gamma_1, gamma_2, gamma_3` of (37), 1/s.

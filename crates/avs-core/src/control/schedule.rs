@@ -1,7 +1,8 @@
 //! Gain scheduling on the size of the error, as a time rescaling of the whole closed loop.
 //!
 //! Far from the goal the law's default gains keep the target in view (a slower pan and
-//! tilt, `README`, "Controller"); near it they make the last decades of the error slow: at
+//! tilt kept `visp-2.5d`'s points in the image, `BENCHMARKS.md`); near it they make the
+//! last decades of the error slow: at
 //! `gamma_1 = 1/s` the rotation needs `ln(10) = 2.3 s` per decade. The schedule is ViSP's
 //! adaptive gain (`vpAdaptiveGain`, `lambda(|e|) = (lambda_0 - lambda_inf)
 //! exp(-lambda'_0 |e| / (lambda_0 - lambda_inf)) + lambda_inf`), normalized to

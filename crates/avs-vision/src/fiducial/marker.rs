@@ -69,7 +69,8 @@ const MIN_SIDE_POINTS: usize = 4;
 const OUTLIER_FLOOR_PX: f64 = 0.15;
 
 /// Measured corners of a marker from approximate ones (in order, clockwise on screen),
-/// dark border on a light surround or (inverted) light on dark. `cells` is the marker's cells per side.
+/// dark border on a light surround or (inverted) light on dark. `cells` is the marker's
+/// cells per side.
 pub(crate) fn refine_corners(
     image: &GrayImage,
     approx: &[PixelPoint; 4],
