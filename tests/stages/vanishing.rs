@@ -504,6 +504,61 @@ fn draw(image: &image::GrayImage, families: &[avs_vision::vanishing::Family], pa
     out.save(path).unwrap();
 }
 
+/// Trial `index` of the seed-1 pixel study (`avs bench --measure pixels`), at its goal.
+struct TrialAtGoal {
+    scenario: avs_sim::scenario::Scenario,
+    world: World,
+    camera: TrueCamera,
+    render: RenderParams,
+}
+
+impl TrialAtGoal {
+    fn new(index: usize) -> Self {
+        let params = avs::study::StudyParams {
+            measure: avs::closed_loop::Measure::Pixels,
+            ..Default::default()
+        };
+        let scenario = avs::study::Trial::draw(&params, index)
+            .unwrap()
+            .scenario(&params)
+            .unwrap();
+        let (world, camera, render) = (
+            scenario.world().unwrap(),
+            scenario.true_camera(),
+            scenario.render_params(),
+        );
+        TrialAtGoal {
+            scenario,
+            world,
+            camera,
+            render,
+        }
+    }
+
+    /// Frames of the camera held at the goal, one per noise index.
+    fn frames(&self, indices: std::ops::Range<u64>) -> Vec<image::GrayImage> {
+        let indices: Vec<u64> = indices.collect();
+        let goal = self.world.desired_from_world;
+        avs_sim::render_still(&self.world, &self.camera, &goal, &self.render, &indices)
+    }
+
+    /// The mean of `TEACH_FRAMES` of them, as the closed loop teaches.
+    fn mean_frame(&self) -> image::GrayImage {
+        let n = avs::closed_loop::TEACH_FRAMES;
+        avs_vision::pipeline::mean_frame(&self.frames(1000..1000 + n)).unwrap()
+    }
+
+    fn teach(
+        &self,
+        desired: &image::GrayImage,
+        stages: avs_vision::pipeline::Params,
+    ) -> avs_vision::pipeline::Pipeline {
+        avs_vision::pipeline::Pipeline::teach(desired, &self.scenario.target_prior(), None, stages)
+            .unwrap()
+            .0
+    }
+}
+
 /// The mean rotation error of the measured `R_bar` (before it is made a conjugate
 /// rotation) over `frames` noisy frames at the goal itself, degrees: `R_bar` there is
 /// `A exp([b]x) A^-1` for a small `b`, and `b = vee(skew(A^-1 R_bar A))` to first order.
@@ -529,32 +584,14 @@ fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
     // families, sensor noise 2 gray levels. Every frame is compared with the desired one,
     // so the desired frame's own noise is a bias at the goal that no averaging over later
     // frames removes; the mean of 16 desired frames has about a quarter of it.
-    use avs::closed_loop::{Measure, TEACH_FRAMES};
-    let params = avs::study::StudyParams {
-        measure: Measure::Pixels,
-        ..Default::default()
-    };
-    let scenario = avs::study::Trial::draw(&params, 11).unwrap().scenario(&params).unwrap();
-    let (world, camera, render_params) = (
-        scenario.world().unwrap(),
-        scenario.true_camera(),
-        scenario.render_params(),
-    );
-    let a = camera.true_intrinsics().matrix();
-    let at_goal = |indices: std::ops::Range<u64>| {
-        let indices: Vec<u64> = indices.collect();
-        avs_sim::render_still(&world, &camera, &world.desired_from_world, &render_params, &indices)
-    };
-    let later = at_goal(100..124);
-    let teach = |desired: &image::GrayImage| {
-        avs_vision::pipeline::Pipeline::teach(desired, &scenario.target_prior(), None, Default::default())
-            .unwrap()
-            .0
-    };
-    let single = at_goal(0..1);
+    use avs::closed_loop::TEACH_FRAMES;
+    let trial = TrialAtGoal::new(11);
+    let a = trial.camera.true_intrinsics().matrix();
+    let later = trial.frames(100..124);
+    let teach = |desired: &image::GrayImage| trial.teach(desired, Default::default());
+    let single = trial.frames(0..1);
     let (single_bias, n1) = bias_at_goal(&mut teach(&single[0]), &later, &a);
-    let mean = avs_vision::pipeline::mean_frame(&at_goal(1000..1000 + TEACH_FRAMES)).unwrap();
-    let (mean_bias, n16) = bias_at_goal(&mut teach(&mean), &later, &a);
+    let (mean_bias, n16) = bias_at_goal(&mut teach(&trial.mean_frame()), &later, &a);
     eprintln!("R_bar bias at the goal: one desired frame {single_bias:.3} deg ({n1} frames), mean of {TEACH_FRAMES} {mean_bias:.3} deg ({n16} frames)");
     assert!(n1 >= 20 && n16 >= 20, "R_bar in {n1} and {n16} of 24 frames");
     // Measured 0.257 and 0.072 degrees (the loop's rotation criterion is 0.05).
@@ -569,28 +606,13 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
     // 0.33 degrees (0.22 in the desired image, 0.25 in the frame). A labelling seed needs
     // one pair known to strong_sigma; at 0.25 degrees no frame had R_bar (0 of 24), at the
     // default 0.4 every one has, within 0.05 degrees of the identity.
-    use avs::closed_loop::{Measure, TEACH_FRAMES};
-    let params = avs::study::StudyParams {
-        measure: Measure::Pixels,
-        ..Default::default()
-    };
-    let scenario = avs::study::Trial::draw(&params, 1).unwrap().scenario(&params).unwrap();
-    let (world, camera, render_params) = (
-        scenario.world().unwrap(),
-        scenario.true_camera(),
-        scenario.render_params(),
-    );
-    let at_goal = |indices: std::ops::Range<u64>| {
-        let indices: Vec<u64> = indices.collect();
-        avs_sim::render_still(&world, &camera, &world.desired_from_world, &render_params, &indices)
-    };
-    let desired = avs_vision::pipeline::mean_frame(&at_goal(1000..1000 + TEACH_FRAMES)).unwrap();
-    let later = at_goal(100..124);
+    let trial = TrialAtGoal::new(1);
+    let desired = trial.mean_frame();
+    let later = trial.frames(100..124);
     let with_strong_sigma = |strong_sigma: f64| {
         let mut stages = avs_vision::pipeline::Params::default();
         stages.vanishing.strong_sigma = strong_sigma;
-        let (mut pipeline, _) =
-            avs_vision::pipeline::Pipeline::teach(&desired, &scenario.target_prior(), None, stages).unwrap();
+        let mut pipeline = trial.teach(&desired, stages);
         let thetas: Vec<f64> = later
             .iter()
             .filter_map(|f| pipeline.process(f).signals.theta_bar)
