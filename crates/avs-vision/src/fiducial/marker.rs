@@ -161,9 +161,9 @@ fn fit_side(image: &GrayImage, a: PixelPoint, b: PixelPoint, cell: f64) -> Resul
     // sign (a step of the other sign is a cell's edge or clutter).
     let rising = steps.iter().filter(|s| s.0 > 0.0).count();
     let outward_rise = 2 * rising >= steps.len();
-    let kept: Vec<&(f64, (f64, f64))> = steps.iter().filter(|s| (s.0 > 0.0) == outward_rise).collect();
-    let points: Vec<(f64, f64)> = kept.iter().map(|s| s.1).collect();
-    let contrast_sum: f64 = kept.iter().map(|s| s.0.abs()).sum();
+    let kept = || steps.iter().filter(|s| (s.0 > 0.0) == outward_rise);
+    let points: Vec<(f64, f64)> = kept().map(|s| s.1).collect();
+    let contrast_sum: f64 = kept().map(|s| s.0.abs()).sum();
     if points.len() < samples / 2 || points.len() < MIN_SIDE_POINTS {
         let mean = if points.is_empty() {
             0.0
