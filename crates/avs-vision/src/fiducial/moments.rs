@@ -285,6 +285,10 @@ const MAX_CORE_SHRINK: f64 = 0.6;
 /// The background plane's robust refit keeps ring samples within `max(3 sigma, this)` of
 /// the first plane, gray levels.
 const RING_OUTLIER_FLOOR: f64 = 6.0;
+/// Least fraction of the background ring that must lie inside the image: a disk near the
+/// border is measured from the part of its ring the image holds, as long as the plane
+/// `B` is fitted to a good part of the way round.
+const MIN_RING_INSIDE: f64 = 0.6;
 /// With at least this many core pixels the disk level `F` is a plane fitted to the core;
 /// with fewer, `F = k B`.
 const CORE_PLANE_PIXELS: f64 = 40.0;
@@ -311,6 +315,9 @@ fn fit_once(
 ) -> Result<DiskFit, FitError> {
     let regions = Regions::new(image, c, covariance, params)?;
     let (ring, core_sums, core) = sample_ring_and_core(image, &regions);
+    if (ring.len() as f64) < MIN_RING_INSIDE * regions.ring_area {
+        return Err(FitError::OutOfImage);
+    }
     let sign = match polarity {
         Polarity::Dark => 1.0,
         Polarity::Light => -1.0,
@@ -376,14 +383,29 @@ struct Regions {
     outer: Matrix2<f64>,
     /// Shrunk by the gap (at most [`MAX_CORE_SHRINK`] of the minor semi-axis): the core.
     core: Matrix2<f64>,
-    /// The rows `v0..=v1` the outer ellipse spans.
+    /// The rows `v0..=v1` the outer ellipse spans inside the image.
     rows: (i64, i64),
     /// The image's width, px.
     width: i64,
+    /// The ring's area, px^2, of which the image holds at least [`MIN_RING_INSIDE`].
+    ring_area: f64,
+}
+
+/// The pixel box `(u0, v0, u1, v1)` around the ellipse `[du dv] M [du dv]^T <= 1` at `c`.
+fn bounding_box(c: PixelPoint, m: &Matrix2<f64>) -> Result<(i64, i64, i64, i64), FitError> {
+    let extent = m.try_inverse().ok_or(FitError::Degenerate)?;
+    let (ext_u, ext_v) = (extent[(0, 0)].sqrt(), extent[(1, 1)].sqrt());
+    Ok((
+        (c.u - ext_u).floor() as i64,
+        (c.v - ext_v).floor() as i64,
+        (c.u + ext_u).ceil() as i64,
+        (c.v + ext_v).ceil() as i64,
+    ))
 }
 
 impl Regions {
-    /// The regions, if the ellipse is not degenerate and the outer one is inside the image.
+    /// The regions, if the ellipse is not degenerate and the ellipse grown by the gap is
+    /// inside the image (the ring may be cut by the border: see [`MIN_RING_INSIDE`]).
     fn new(
         image: &GrayImage,
         c: PixelPoint,
@@ -408,21 +430,24 @@ impl Regions {
         let outer = grown(params.gap_px + params.ring_px);
         let core = grown(-shrink);
         let (w, h) = (image.width() as i64, image.height() as i64);
-        let extent = outer.try_inverse().ok_or(FitError::Degenerate)?;
-        let ext_v = extent[(1, 1)].sqrt();
-        let ext_u = extent[(0, 0)].sqrt();
-        let (v0, v1) = ((c.v - ext_v).floor() as i64, (c.v + ext_v).ceil() as i64);
-        let (u0, u1) = ((c.u - ext_u).floor() as i64, (c.u + ext_u).ceil() as i64);
-        if u0 < 0 || v0 < 0 || u1 >= w || v1 >= h {
+        // The ink (the ellipse and its gap) must be whole; the ring may be cut by the
+        // image's border, its samples are then only those inside.
+        let (iu0, iv0, iu1, iv1) = bounding_box(c, &inner)?;
+        if iu0 < 0 || iv0 < 0 || iu1 >= w || iv1 >= h {
             return Err(FitError::OutOfImage);
         }
+        let (_, v0, _, v1) = bounding_box(c, &outer)?;
+        let ring_area =
+            std::f64::consts::PI * ((s0_axis + params.gap_px + params.ring_px) * (s1_axis + params.gap_px + params.ring_px)
+                - (s0_axis + params.gap_px) * (s1_axis + params.gap_px));
         Ok(Regions {
             c,
             inner,
             outer,
             core,
-            rows: (v0, v1),
+            rows: (v0.max(0), v1.min(h - 1)),
             width: w,
+            ring_area,
         })
     }
 
@@ -616,6 +641,31 @@ mod tests {
                 assert!((fit.moment_area() / area - 1.0).abs() < 0.02);
                 assert!(fit.fill > 0.99 && fit.ring_outliers < 0.01);
             }
+        }
+    }
+
+    #[test]
+    fn a_disk_whose_ring_the_border_cuts_is_measured_from_the_rest_of_the_ring() {
+        // Radius 12 under a 0.4%/px ramp: the ring (gap 2.5, width 2.5) reaches 17 px from
+        // the centre. At 15.5 px from the left border a part of the ring is cut; at 13 px
+        // the ink's gap touches the border.
+        let cov = Matrix2::identity() * (12.0f64 * 12.0 / 4.0);
+        let params = DiskFitParams::default();
+        for polarity in [Polarity::Dark, Polarity::Light] {
+            for c in [(15.5, 50.2), (14.9, 37.3)] {
+                let img = ellipse_image(c, (12.0, 12.0), 0.0, 0.004, polarity);
+                let fit = fit_disk(&img, PixelPoint::new(c.0 + 0.5, c.1 - 0.3), &cov, polarity, &params)
+                    .unwrap_or_else(|e| panic!("{polarity:?} at {c:?}: {e}"));
+                let err = (fit.center.u - c.0).hypot(fit.center.v - c.1);
+                assert!(err < 0.03, "{polarity:?} at {c:?}: centre off by {err}");
+                let area = std::f64::consts::PI * 144.0;
+                assert!((fit.area / area - 1.0).abs() < 0.01, "area {} vs {area}", fit.area);
+            }
+            let img = ellipse_image((13.0, 50.0), (12.0, 12.0), 0.0, 0.004, polarity);
+            assert_eq!(
+                fit_disk(&img, PixelPoint::new(13.0, 50.0), &cov, polarity, &params),
+                Err(FitError::OutOfImage)
+            );
         }
     }
 
