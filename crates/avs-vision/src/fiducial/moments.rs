@@ -289,6 +289,10 @@ const RING_OUTLIER_FLOOR: f64 = 6.0;
 /// border is measured from the part of its ring the image holds, as long as the plane
 /// `B` is fitted to a good part of the way round.
 const MIN_RING_INSIDE: f64 = 0.6;
+/// Near the border, the part of the gap that must be inside the image beyond the ellipse,
+/// px: the blurred edge's inner tail. What the border cuts of the gap beyond it is the
+/// edge's faint outer tail.
+const MIN_EDGE_BAND_PX: f64 = 1.0;
 /// With at least this many core pixels the disk level `F` is a plane fitted to the core;
 /// with fewer, `F = k B`.
 const CORE_PLANE_PIXELS: f64 = 40.0;
@@ -404,8 +408,9 @@ fn bounding_box(c: PixelPoint, m: &Matrix2<f64>) -> Result<(i64, i64, i64, i64),
 }
 
 impl Regions {
-    /// The regions, if the ellipse is not degenerate and the ellipse grown by the gap is
-    /// inside the image (the ring may be cut by the border: see [`MIN_RING_INSIDE`]).
+    /// The regions, if the ellipse is not degenerate and the ellipse grown by
+    /// [`MIN_EDGE_BAND_PX`] is inside the image (the rest of the gap and the ring may be cut
+    /// by the border: see [`MIN_RING_INSIDE`]).
     fn new(
         image: &GrayImage,
         c: PixelPoint,
@@ -430,15 +435,16 @@ impl Regions {
         let outer = grown(params.gap_px + params.ring_px);
         let core = grown(-shrink);
         let (w, h) = (image.width() as i64, image.height() as i64);
-        // The ink (the ellipse and its gap) must be whole; the ring may be cut by the
-        // image's border, its samples are then only those inside.
-        let (iu0, iv0, iu1, iv1) = bounding_box(c, &inner)?;
+        // The ink must be whole, with [`MIN_EDGE_BAND_PX`] of its gap; the rest of the gap
+        // and the ring may be cut by the image's border (their samples are those inside).
+        let band = params.gap_px.min(MIN_EDGE_BAND_PX);
+        let (iu0, iv0, iu1, iv1) = bounding_box(c, &grown(band))?;
         if iu0 < 0 || iv0 < 0 || iu1 >= w || iv1 >= h {
             return Err(FitError::OutOfImage);
         }
         let (_, v0, _, v1) = bounding_box(c, &outer)?;
-        let ring_area =
-            std::f64::consts::PI * ((s0_axis + params.gap_px + params.ring_px) * (s1_axis + params.gap_px + params.ring_px)
+        let ring_area = std::f64::consts::PI
+            * ((s0_axis + params.gap_px + params.ring_px) * (s1_axis + params.gap_px + params.ring_px)
                 - (s0_axis + params.gap_px) * (s1_axis + params.gap_px));
         Ok(Regions {
             c,
@@ -647,12 +653,12 @@ mod tests {
     #[test]
     fn a_disk_whose_ring_the_border_cuts_is_measured_from_the_rest_of_the_ring() {
         // Radius 12 under a 0.4%/px ramp: the ring (gap 2.5, width 2.5) reaches 17 px from
-        // the centre. At 15.5 px from the left border a part of the ring is cut; at 13 px
-        // the ink's gap touches the border.
+        // the centre. At 15.5 px from the left border a part of the ring is cut, at 13.6 px
+        // also a part of the gap; at 12.5 px the ink comes within a pixel of the border.
         let cov = Matrix2::identity() * (12.0f64 * 12.0 / 4.0);
         let params = DiskFitParams::default();
         for polarity in [Polarity::Dark, Polarity::Light] {
-            for c in [(15.5, 50.2), (14.9, 37.3)] {
+            for c in [(15.5, 50.2), (14.9, 37.3), (13.6, 44.1)] {
                 let img = ellipse_image(c, (12.0, 12.0), 0.0, 0.004, polarity);
                 let fit = fit_disk(&img, PixelPoint::new(c.0 + 0.5, c.1 - 0.3), &cov, polarity, &params)
                     .unwrap_or_else(|e| panic!("{polarity:?} at {c:?}: {e}"));
@@ -661,9 +667,9 @@ mod tests {
                 let area = std::f64::consts::PI * 144.0;
                 assert!((fit.area / area - 1.0).abs() < 0.01, "area {} vs {area}", fit.area);
             }
-            let img = ellipse_image((13.0, 50.0), (12.0, 12.0), 0.0, 0.004, polarity);
+            let img = ellipse_image((12.5, 50.0), (12.0, 12.0), 0.0, 0.004, polarity);
             assert_eq!(
-                fit_disk(&img, PixelPoint::new(13.0, 50.0), &cov, polarity, &params),
+                fit_disk(&img, PixelPoint::new(12.5, 50.0), &cov, polarity, &params),
                 Err(FitError::OutOfImage)
             );
         }
