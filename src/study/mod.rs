@@ -227,13 +227,15 @@ fn run_one(params: &StudyParams, trial: &Trial, controller: ControllerKind) -> O
     }
 }
 
-/// Whether the scene hides the target from the last pose of a run (false without frames).
+/// Whether the scene hides the target from the last pose of a run (a surface in front of
+/// a part of the plate in the image, not the plate reaching out of it; false without
+/// frames).
 pub fn hidden_at_end(spec: &RunSpec, records: &[FrameRecord]) -> bool {
     let (Some(last), Ok(world)) = (records.last(), spec.scenario.world()) else {
         return false;
     };
     let camera_from_world = last.camera_from_desired * world.desired_from_world;
-    !avs_sim::oracle::target_unoccluded(&world, &spec.scenario.true_camera(), &camera_from_world)
+    avs_sim::oracle::target_occluded(&world, &spec.scenario.true_camera(), &camera_from_world)
 }
 
 /// Run a slice of a study on every core; `progress` is called once per finished run.

@@ -148,7 +148,7 @@ impl Outcome {
     }
 
     /// From a finished run; `hidden_at_end`: the scene hides the target from the last pose
-    /// ([`avs_sim::oracle::target_unoccluded`] is false).
+    /// ([`avs_sim::oracle::target_occluded`]).
     pub fn from_run(
         controller: ControllerKind,
         summary: &Summary,

@@ -429,7 +429,7 @@ fn an_occluder_hides_one_target_point() {
 
 #[test]
 fn the_unoccluded_oracle_sees_what_hides_the_target() {
-    use avs_sim::oracle::target_unoccluded;
+    use avs_sim::oracle::{target_occluded, target_unoccluded};
     let scenario = avs_sim::scenario::Scenario::load("default").unwrap();
     let mut world = scenario.world().unwrap();
     let camera = scenario.true_camera();
@@ -446,12 +446,22 @@ fn the_unoccluded_oracle_sees_what_hides_the_target() {
         );
     }
     assert!(!target_unoccluded(&world, &camera, &steep), "hidden by the alcove");
+    assert!(target_occluded(&world, &camera, &steep), "hidden by the alcove");
     let mild = viewing_pose(0.8, 15f64.to_radians(), 0.0, 0.0, (0.0, 0.0));
     assert!(target_unoccluded(&world, &camera, &mild), "a mild tilt sees it all");
+    assert!(!target_occluded(&world, &camera, &mild));
+    // From 0.3 m the plate reaches out of the image: not all seen, but nothing hides it.
+    let near = viewing_pose(0.3, 0.0, 0.0, 0.0, (0.0, 0.0));
+    assert!(
+        !target_unoccluded(&world, &camera, &near),
+        "the plate overflows the image"
+    );
+    assert!(!target_occluded(&world, &camera, &near), "nothing hides it");
     // An occluder over one disk.
     let o = world.target_points_in_world[2];
     world.add_occluder(o[0], o[1], 0.03, 0.01, 0.5);
     assert!(!target_unoccluded(&world, &camera, &desired), "occluded disk");
+    assert!(target_occluded(&world, &camera, &desired), "occluded disk");
     world.clear_occluders();
     assert!(target_unoccluded(&world, &camera, &desired));
 }

@@ -162,11 +162,21 @@ impl Truth {
     }
 }
 
-/// Whether nothing hides the target plate: rays through its corners (2 % in) and through
-/// eight points on a circle of 1.3 radii around each disk centre (or marker corner) must
-/// first hit the plate itself, within 1 mm of its depth, inside the image. The projection
-/// of the plate can be in the image while a wall of the scene stands in front of it.
-pub fn target_unoccluded(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+/// What a ray to one probe point of the target plate meets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ProbeView {
+    /// The plate itself, inside the image.
+    Seen,
+    /// The probe projects outside the image.
+    OutOfImage,
+    /// The probe is behind the camera, or a surface of the scene is in front of it.
+    Blocked,
+}
+
+/// The probes of the plate: its corners (2 % in) and eight points on a circle of 1.3 radii
+/// around each disk centre (or 5 % of the shortest side around each marker corner), each
+/// with what its ray meets.
+fn probe_views(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> Vec<ProbeView> {
     let scene = super::render::raster::Scene::new(world, camera, camera_from_world);
     let k = camera.true_intrinsics();
     let (w, h) = (camera.width as f64, camera.height as f64);
@@ -186,15 +196,41 @@ pub fn target_unoccluded(world: &World, camera: &TrueCamera, camera_from_world: 
             probes.push(o + Vec3::new(ring * a.cos(), ring * a.sin(), 0.0));
         }
     }
-    probes.iter().all(|x| {
-        let xc = camera_from_world.transform_point(x);
-        if !(xc[2] > 1e-3) {
-            return false;
-        }
-        let p = k.project(&xc);
-        let inside = p.u >= 0.0 && p.v >= 0.0 && p.u <= w - 1.0 && p.v <= h - 1.0;
-        inside && (scene.sample(p.u, p.v).depth - xc[2]).abs() < 1e-3
-    })
+    probes
+        .iter()
+        .map(|x| {
+            let xc = camera_from_world.transform_point(x);
+            if !(xc[2] > 1e-3) {
+                return ProbeView::Blocked;
+            }
+            let p = k.project(&xc);
+            if !(p.u >= 0.0 && p.v >= 0.0 && p.u <= w - 1.0 && p.v <= h - 1.0) {
+                ProbeView::OutOfImage
+            } else if (scene.sample(p.u, p.v).depth - xc[2]).abs() < 1e-3 {
+                ProbeView::Seen
+            } else {
+                ProbeView::Blocked
+            }
+        })
+        .collect()
+}
+
+/// Whether nothing hides the target plate: rays through its corners (2 % in) and through
+/// eight points on a circle of 1.3 radii around each disk centre (or marker corner) must
+/// first hit the plate itself, within 1 mm of its depth, inside the image. The projection
+/// of the plate can be in the image while a wall of the scene stands in front of it.
+pub fn target_unoccluded(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    probe_views(world, camera, camera_from_world)
+        .iter()
+        .all(|v| *v == ProbeView::Seen)
+}
+
+/// Whether the scene hides a part of the target plate that would be in the image: a ray to
+/// one of [`target_unoccluded`]'s probes, inside the image, meets another surface first,
+/// or a probe is behind the camera. A plate that only reaches out of the image is not
+/// hidden.
+pub fn target_occluded(world: &World, camera: &TrueCamera, camera_from_world: &Pose) -> bool {
+    probe_views(world, camera, camera_from_world).contains(&ProbeView::Blocked)
 }
 
 /// How much of each line family the camera sees: per family of `world.families`, the
