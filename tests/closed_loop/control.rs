@@ -360,6 +360,8 @@ fn adaptive_with_zero_estimates_turns_about_a_u_not_u() {
     let gains = avs_core::control::AdaptiveGains {
         rotation: [1.5, 1.0, 0.5],
         translation: [0.7, 0.8, 0.9],
+        // The law itself: the points of this view are near the border.
+        view: avs_core::control::ViewGuard::NONE,
         ..Default::default()
     };
     let mut c = Adaptive::new(gains.clone(), no_limits(), camera.width, camera.height);
@@ -635,4 +637,60 @@ fn hard_cases_on_ideal_measurement() {
             }
         }
     }
+}
+
+/// The smallest distance of a true target point to the image border over a run, px
+/// (negative: outside).
+fn closest_to_border(s: &Scenario, records: &[FrameRecord]) -> f64 {
+    let (world, camera) = (s.world().unwrap(), s.true_camera());
+    let k = camera.true_intrinsics();
+    let (w, h) = (camera.width as f64 - 1.0, camera.height as f64 - 1.0);
+    records
+        .iter()
+        .flat_map(|r| {
+            let camera_from_world = r.camera_from_desired * world.desired_from_world;
+            world
+                .target_points_in_world
+                .iter()
+                .map(move |o| k.project(&camera_from_world.transform_point(o)))
+                .collect::<Vec<_>>()
+        })
+        .map(|p| p.u.min(p.v).min(w - p.u).min(h - p.v))
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn the_view_guard_keeps_a_study_start_in_the_image() {
+    // Trial 29 of the seed-1 200-trial pixel study, run on ideal measurement: 54 degrees and 0.57 m from the goal, a short
+    // (692 px) camera. Without the guard the early rotation, which phi^ = 0 does not yet
+    // compensate, drags a corner 31 px out of the image (20 px per frame); with it the
+    // corner stays 22 px inside. Both converge on ideal measurement, V_w never rising
+    // (checked over many more runs above).
+    let params = avs::study::StudyParams {
+        trials: 200,
+        controllers: vec![ControllerKind::Adaptive],
+        measure: Measure::Pixels,
+        seed: 1,
+        duration_s: 30.0,
+    };
+    let trial = avs::study::Trial::draw(&params, 29).unwrap();
+    let guarded = trial.scenario(&params).unwrap();
+    let mut unguarded = guarded.clone();
+    unguarded.controller.view_slow_margin = 0.0;
+    let mut closest = Vec::new();
+    for s in [unguarded, guarded] {
+        let (summary, records) = run(s.clone(), ControllerKind::Adaptive);
+        assert!(
+            summary.converged,
+            "guard margin {}: did not converge",
+            s.controller.view_slow_margin
+        );
+        for step in lyapunov_steps(&s, &records) {
+            assert!(step.dv_w <= step.delta_w + 1e-12 * step.v_w, "{step:?}");
+            assert!(step.dv_v <= step.delta_v + 1e-12 * step.v_v, "{step:?}");
+        }
+        closest.push(closest_to_border(&s, &records));
+    }
+    assert!(closest[0] < -20.0, "without the guard: {:.1} px", closest[0]);
+    assert!(closest[1] > 15.0, "with the guard: {:.1} px", closest[1]);
 }

@@ -37,10 +37,12 @@
 //! plant and estimates alike, by `s`: the Lyapunov derivatives (47) and (54) are scaled by
 //! `s >= 0` and keep their sign. Scaling `v_c` alone, or clipping components, would not.
 //! The gain schedule ([`super::schedule`]) is the same rescaling by a factor `k >= 1` that
-//! grows as the error shrinks; the twist is scaled by `k` first, then saturated.
+//! grows as the error shrinks; the twist is scaled by `k` first, then saturated. The view
+//! guard ([`super::view`]) rescales the rotation subsystem alone, before (39) is formed
+//! with the scaled `w_c`.
 
 use super::regressors::{self, RegressorPoint};
-use super::{Command, CommandStatus, Controller, GainSchedule, Saturation};
+use super::{Command, CommandStatus, Controller, GainSchedule, Saturation, ViewGuard};
 use crate::geometry::{Conditioning, PixelPoint, Vec3};
 use crate::signals::{Signals, Status};
 
@@ -70,6 +72,8 @@ pub struct AdaptiveGains {
     pub phi3_0: [f64; 5],
     /// The factor on the whole loop by the size of the error (`super::schedule`).
     pub schedule: GainSchedule,
+    /// The factor on the rotation by the points' distance to the border (`super::view`).
+    pub view: ViewGuard,
 }
 
 impl Default for AdaptiveGains {
@@ -86,6 +90,7 @@ impl Default for AdaptiveGains {
             phi2_0: [0.0; 13],
             phi3_0: [0.0; 5],
             schedule: GainSchedule::default(),
+            view: ViewGuard::default(),
         }
     }
 }
@@ -172,6 +177,10 @@ pub struct Adaptive {
     saturation: Saturation,
     frozen: bool,
     state: AdaptiveState,
+    /// The image's width and height, px (for the view guard).
+    image: (u32, u32),
+    /// The last frame's points, if it had valid signals (for the view guard).
+    last_points: Option<Vec<PixelPoint>>,
 }
 
 /// The controller's conditioning for `width x height` images: centre at the image centre,
@@ -198,6 +207,8 @@ impl Adaptive {
             saturation,
             frozen: false,
             state,
+            image: (width, height),
+            last_points: None,
         }
     }
 
@@ -261,7 +272,10 @@ impl Controller for Adaptive {
     fn command(&mut self, signals: &Signals, dt: f64) -> Command {
         let (e, e_v, p) = match self.inputs(signals) {
             Ok(x) => x,
-            Err(why) => return Command::hold(why.to_string()),
+            Err(why) => {
+                self.last_points = None;
+                return Command::hold(why.to_string());
+            }
         };
         let g = &self.gains;
         let st = &self.state;
@@ -270,7 +284,14 @@ impl Controller for Adaptive {
         let w1 = g.rotation[0] * e[0];
         let w2 = g.rotation[1] * e[1] - eta[0] * w1;
         let w3 = g.rotation[2] * e[2] - eta[1] * w1 - eta[2] * w2;
-        let w = Vec3::new(w1, w2, w3);
+        // The view guard slows the rotation subsystem (a time rescaling of it alone);
+        // (39) and (38) below use the scaled w.
+        let (width, height) = self.image;
+        let points = signals.points.as_deref().unwrap_or(&[]);
+        let last = self.last_points.as_deref();
+        let s_w = g.view.factor(points, last, dt, &signals.desired_points, width, height);
+        let w = Vec3::new(w1, w2, w3) * s_w;
+        let (w1, w2) = (w[0], w[1]);
         // (39): v3, then v2, then v1.
         let y3 = regressors::y3(&p, &w);
         let v3 = (g.translation[2] * e_v[2] + regressors::dot(&y3, &st.phi3_hat)) / p.alpha;
@@ -284,8 +305,12 @@ impl Controller for Adaptive {
         let s = match cmd.status {
             CommandStatus::Ok => 1.0,
             CommandStatus::Saturated(s) => s,
-            CommandStatus::Hold(_) => return cmd,
+            CommandStatus::Hold(_) => {
+                self.last_points = None;
+                return cmd;
+            }
         };
+        self.last_points = signals.points.clone();
         if !self.frozen && dt > 0.0 && dt.is_finite() {
             // (38) and (40) with the applied twist: every regressor is linear in it, so
             // the rates are scale * s times those of the law as computed.
@@ -312,6 +337,7 @@ impl Controller for Adaptive {
     }
 
     fn reset(&mut self) {
+        self.last_points = None;
         let fresh = Self::new(self.gains.clone(), self.saturation, 1, 1);
         self.state = AdaptiveState {
             conditioning: self.state.conditioning,

@@ -24,12 +24,14 @@ pub mod ibvs;
 pub mod regressors;
 pub mod schedule;
 pub mod two_half_d;
+pub mod view;
 
 pub use adaptive::{Adaptive, AdaptiveGains, AdaptiveState};
 pub use baseline::{BaselineParams, DepthEstimate, NominalCalibration};
 pub use ibvs::Ibvs;
 pub use schedule::GainSchedule;
 pub use two_half_d::TwoHalfD;
+pub use view::ViewGuard;
 
 use crate::geometry::{Twist, Vec3};
 use crate::signals::Signals;

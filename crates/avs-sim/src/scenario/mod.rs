@@ -196,6 +196,14 @@ pub struct ControllerSection {
     pub schedule_at_goal: f64,
     /// The error at which the schedule's factor is halfway to 1, `e_half`.
     pub schedule_half_error: f64,
+    /// The view guard's slowing margin, a fraction of the shorter image side (0: no guard).
+    pub view_slow_margin: f64,
+    /// The view guard's margin of the least factor (below `view_slow_margin`).
+    pub view_stop_margin: f64,
+    /// The view guard's least factor on the rotation, in (0, 1].
+    pub view_least_factor: f64,
+    /// How far ahead the view guard extrapolates a point's approach to the border, s.
+    pub view_lookahead_s: f64,
 }
 
 impl Default for ControllerSection {
@@ -205,6 +213,10 @@ impl Default for ControllerSection {
         Self {
             schedule_at_goal: g.schedule.at_goal,
             schedule_half_error: g.schedule.half_error,
+            view_slow_margin: g.view.slow_margin,
+            view_stop_margin: g.view.stop_margin,
+            view_least_factor: g.view.least_factor,
+            view_lookahead_s: g.view.lookahead_s,
             rotation_gains: g.rotation,
             eta_update_gains: g.eta_update,
             translation_gains: g.translation,
@@ -662,6 +674,12 @@ impl Scenario {
                 at_goal: c.schedule_at_goal,
                 half_error: c.schedule_half_error,
             },
+            view: avs_core::control::ViewGuard {
+                slow_margin: c.view_slow_margin,
+                stop_margin: c.view_stop_margin,
+                least_factor: c.view_least_factor,
+                lookahead_s: c.view_lookahead_s,
+            },
         };
         let b = &self.baseline;
         ControllerParams {
@@ -749,6 +767,7 @@ mod tests {
         let text = format!(
             "{MINIMAL}[controller]\nrotation_gains = [1, 2, 3]\nphi2_update_gains = 0.5\n\
              phi3_update_gains = [1, 2, 3, 4, 5]\nphi3_initial = [0, 0, 0, 0, 0.25]\nmax_rate_deg_s = 45\nschedule_at_goal = 2\n\
+             view_slow_margin = 0.15\n\
              [baseline]\na_hat = [700, 0, 710, 300, 200]\ndepth = \"mean\"\n"
         );
         let s = Scenario::parse(&text, "x").unwrap();
@@ -760,6 +779,8 @@ mod tests {
         assert!((p.saturation.max_rate - 45f64.to_radians()).abs() < 1e-15);
         assert_eq!(p.adaptive.schedule.at_goal, 2.0);
         assert_eq!(p.adaptive.schedule.half_error, 0.02);
+        assert_eq!(p.adaptive.view.slow_margin, 0.15);
+        assert_eq!(p.adaptive.view.least_factor, 0.1);
         assert_eq!(p.baseline.nominal.unwrap().0.a, [700.0, 0.0, 710.0, 300.0, 200.0]);
         assert_eq!(p.baseline.depth, avs_core::control::DepthEstimate::Mean);
         // Z_hat* defaults to 1.25 times the true desired distance.
@@ -775,6 +796,8 @@ mod tests {
             ),
             ("[controller]\nphi2_initial = [1]\n", "controller.phi2_initial"),
             ("[controller]\nschedule_at_goal = 0.5\n", "controller.schedule_at_goal"),
+            ("[controller]\nview_least_factor = 0\n", "controller.view_least_factor"),
+            ("[controller]\nview_stop_margin = 0.2\n", "controller.view_stop_margin"),
             ("[baseline]\na_hat = [0, 0, 800, 320, 240]\n", "baseline.a_hat[0]"),
             ("[baseline]\ndepth = \"far\"\n", "depth"),
         ] {

@@ -346,6 +346,25 @@ const CHECKS: &[Check] = &[
         "must be in (0, 10]",
     ),
     range(
+        "controller.view_slow_margin",
+        One(|s| s.controller.view_slow_margin),
+        Closed(0.0, 0.5),
+        "must be in [0, 0.5] (0: no view guard)",
+    ),
+    range(
+        "controller.view_least_factor",
+        One(|s| s.controller.view_least_factor),
+        OpenClosed(0.0, 1.0),
+        "must be in (0, 1]",
+    ),
+    Check::Rule(view_stop_margin),
+    range(
+        "controller.view_lookahead_s",
+        One(|s| s.controller.view_lookahead_s),
+        Closed(0.0, 10.0),
+        "must be in [0, 10] s",
+    ),
+    range(
         "baseline.a_hat[0]",
         Optional(|s| s.baseline.a_hat.map(|a| a[0])),
         FOCAL,
@@ -463,6 +482,18 @@ fn skew(s: &Scenario, origin: &str) -> Result<(), ScenarioError> {
         a[1],
         a[1].abs() <= MAX_SKEW_OVER_FOCAL * a[0].abs(),
         "skew must satisfy |a2| <= a1 / 2",
+    )
+}
+
+/// `controller.view_stop_margin` in `[0, view_slow_margin)` (any, without a guard).
+fn view_stop_margin(s: &Scenario, origin: &str) -> Result<(), ScenarioError> {
+    let c = &s.controller;
+    require(
+        origin,
+        "controller.view_stop_margin",
+        c.view_stop_margin,
+        c.view_slow_margin == 0.0 || (0.0..c.view_slow_margin).contains(&c.view_stop_margin),
+        "must be in [0, controller.view_slow_margin)",
     )
 }
 
