@@ -179,8 +179,6 @@ pub struct Adaptive {
     state: AdaptiveState,
     /// The image's width and height, px (for the view guard).
     image: (u32, u32),
-    /// The last frame's points, if it had valid signals (for the view guard).
-    last_points: Option<Vec<PixelPoint>>,
 }
 
 /// The controller's conditioning for `width x height` images: centre at the image centre,
@@ -208,7 +206,6 @@ impl Adaptive {
             frozen: false,
             state,
             image: (width, height),
-            last_points: None,
         }
     }
 
@@ -272,10 +269,7 @@ impl Controller for Adaptive {
     fn command(&mut self, signals: &Signals, dt: f64) -> Command {
         let (e, e_v, p) = match self.inputs(signals) {
             Ok(x) => x,
-            Err(why) => {
-                self.last_points = None;
-                return Command::hold(why.to_string());
-            }
+            Err(why) => return Command::hold(why.to_string()),
         };
         let g = &self.gains;
         let st = &self.state;
@@ -288,8 +282,7 @@ impl Controller for Adaptive {
         // (39) and (38) below use the scaled w.
         let (width, height) = self.image;
         let points = signals.points.as_deref().unwrap_or(&[]);
-        let last = self.last_points.as_deref();
-        let s_w = g.view.factor(points, last, dt, &signals.desired_points, width, height);
+        let s_w = g.view.factor(points, &signals.desired_points, width, height);
         let w = Vec3::new(w1, w2, w3) * s_w;
         let (w1, w2) = (w[0], w[1]);
         // (39): v3, then v2, then v1.
@@ -305,12 +298,8 @@ impl Controller for Adaptive {
         let s = match cmd.status {
             CommandStatus::Ok => 1.0,
             CommandStatus::Saturated(s) => s,
-            CommandStatus::Hold(_) => {
-                self.last_points = None;
-                return cmd;
-            }
+            CommandStatus::Hold(_) => return cmd,
         };
-        self.last_points = signals.points.clone();
         if !self.frozen && dt > 0.0 && dt.is_finite() {
             // (38) and (40) with the applied twist: every regressor is linear in it, so
             // the rates are scale * s times those of the law as computed.
@@ -337,7 +326,6 @@ impl Controller for Adaptive {
     }
 
     fn reset(&mut self) {
-        self.last_points = None;
         let fresh = Self::new(self.gains.clone(), self.saturation, 1, 1);
         self.state = AdaptiveState {
             conditioning: self.state.conditioning,

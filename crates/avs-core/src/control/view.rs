@@ -7,8 +7,7 @@
 //! border than it will be at the goal and than a margin:
 //!
 //! ```text
-//!   d_k   = distance of p_k to the nearest image border, over the shorter image side,
-//!           less what it loses in `lookahead` s at its last frame's rate of approach
+//!   d_k   = distance of p_k to the nearest image border, over the shorter image side
 //!   m_k   = min(slow_margin, d_k*)              (d_k* the same for the desired p_k*)
 //!   f_k   = clamp((d_k - stop_margin) / (m_k - stop_margin), least_factor, 1)
 //!   s_w   = min_k f_k                            (1 when no point is nearer than m_k)
@@ -40,9 +39,6 @@ pub struct ViewGuard {
     pub stop_margin: f64,
     /// The smallest factor, in `(0, 1]`: the rotation never stops.
     pub least_factor: f64,
-    /// How far ahead a point's approach to the border is extrapolated, s (a fast pan
-    /// crosses the slowing margin in a few frames).
-    pub lookahead_s: f64,
 }
 
 /// The image-border distances of points (fractions of the shorter side).
@@ -60,43 +56,27 @@ impl ViewGuard {
         slow_margin: 0.0,
         stop_margin: 0.0,
         least_factor: 1.0,
-        lookahead_s: 0.0,
     };
 
-    /// `s_w` for the current points `current`, the last frame's `previous` (same order;
-    /// `None` after a frame without them) `dt` seconds before, and the desired points
-    /// `desired`, in a `width x height` image; 1 for a guard that is not
-    /// `0 <= stop < slow`, `0 < least <= 1`, and for points that are not finite.
+    /// `s_w` for the current points `current` and the desired points `desired` (same
+    /// order) in a `width x height` image; 1 for a guard that is not `0 <= stop < slow`,
+    /// `0 < least <= 1`, and for points that are not finite.
     ///
     /// ```
     /// use avs_core::control::ViewGuard;
     /// use avs_core::geometry::PixelPoint;
     ///
-    /// let guard = ViewGuard { slow_margin: 0.1, stop_margin: 0.02, least_factor: 0.1, lookahead_s: 0.0 };
+    /// let guard = ViewGuard { slow_margin: 0.1, stop_margin: 0.02, least_factor: 0.1 };
     /// let desired = [PixelPoint::new(320.0, 240.0)];
     /// let at = |u: f64| [PixelPoint::new(u, 240.0)];
     /// // 480 px is the shorter side: the rotation slows below 48 px, most at 9.6 px.
-    /// assert_eq!(guard.factor(&at(100.0), None, 0.0, &desired, 640, 480), 1.0);
-    /// assert!((guard.factor(&at(28.8), None, 0.0, &desired, 640, 480) - 0.5).abs() < 1e-9);
-    /// assert_eq!(guard.factor(&at(3.0), None, 0.0, &desired, 640, 480), 0.1);
+    /// assert_eq!(guard.factor(&at(100.0), &desired, 640, 480), 1.0);
+    /// assert!((guard.factor(&at(28.8), &desired, 640, 480) - 0.5).abs() < 1e-9);
+    /// assert_eq!(guard.factor(&at(3.0), &desired, 640, 480), 0.1);
     /// // A point whose goal is 20 px from the border slows the rotation only nearer than that.
-    /// assert_eq!(guard.factor(&at(25.0), None, 0.0, &at(20.0), 640, 480), 1.0);
-    /// // Looking 0.1 s ahead, a point at 100 px closing in at 20 px per 1/30 s frame is at 40 px.
-    /// let ahead = ViewGuard { lookahead_s: 0.1, ..guard };
-    /// let s = ahead.factor(&at(100.0), Some(&at(120.0)), 1.0 / 30.0, &desired, 640, 480);
-    /// assert!((s - (40.0 / 480.0 - 0.02) / 0.08).abs() < 1e-9);
-    /// // Moving away from the border does not count.
-    /// assert_eq!(ahead.factor(&at(100.0), Some(&at(80.0)), 1.0 / 30.0, &desired, 640, 480), 1.0);
+    /// assert_eq!(guard.factor(&at(25.0), &at(20.0), 640, 480), 1.0);
     /// ```
-    pub fn factor(
-        &self,
-        current: &[PixelPoint],
-        previous: Option<&[PixelPoint]>,
-        dt: f64,
-        desired: &[PixelPoint],
-        width: u32,
-        height: u32,
-    ) -> f64 {
+    pub fn factor(&self, current: &[PixelPoint], desired: &[PixelPoint], width: u32, height: u32) -> f64 {
         let valid = 0.0 <= self.stop_margin
             && self.stop_margin < self.slow_margin
             && self.least_factor > 0.0
@@ -104,23 +84,10 @@ impl ViewGuard {
         if !valid || width == 0 || height == 0 {
             return 1.0;
         }
-        let lookahead = if self.lookahead_s > 0.0 && dt > 0.0 {
-            self.lookahead_s / dt
-        } else {
-            0.0
-        };
-        let approach: Vec<f64> = match previous.filter(|p| p.len() == current.len()) {
-            Some(previous) => border_distances(current, width, height)
-                .zip(border_distances(previous, width, height))
-                .map(|(d, d_last)| (d - d_last).min(0.0) * lookahead)
-                .collect(),
-            None => vec![0.0; current.len()],
-        };
         border_distances(current, width, height)
-            .zip(approach)
             .zip(border_distances(desired, width, height))
-            .map(|((d, ahead), d_star)| {
-                let (d, margin) = (d + ahead, self.slow_margin.min(d_star));
+            .map(|(d, d_star)| {
+                let margin = self.slow_margin.min(d_star);
                 if !(d < margin) || !(margin > self.stop_margin) {
                     return 1.0;
                 }
@@ -131,14 +98,12 @@ impl ViewGuard {
 }
 
 impl Default for ViewGuard {
-    /// Slow below a tenth of the shorter side, least (a tenth of the rate) at 2%, looking
-    /// 0.2 s ahead.
+    /// Slow below a tenth of the shorter side, least (a tenth of the rate) at 2%.
     fn default() -> Self {
         Self {
             slow_margin: 0.1,
             stop_margin: 0.02,
             least_factor: 0.1,
-            lookahead_s: 0.2,
         }
     }
 }

@@ -202,8 +202,6 @@ pub struct ControllerSection {
     pub view_stop_margin: f64,
     /// The view guard's least factor on the rotation, in (0, 1].
     pub view_least_factor: f64,
-    /// How far ahead the view guard extrapolates a point's approach to the border, s.
-    pub view_lookahead_s: f64,
 }
 
 impl Default for ControllerSection {
@@ -216,7 +214,6 @@ impl Default for ControllerSection {
             view_slow_margin: g.view.slow_margin,
             view_stop_margin: g.view.stop_margin,
             view_least_factor: g.view.least_factor,
-            view_lookahead_s: g.view.lookahead_s,
             rotation_gains: g.rotation,
             eta_update_gains: g.eta_update,
             translation_gains: g.translation,
@@ -678,7 +675,6 @@ impl Scenario {
                 slow_margin: c.view_slow_margin,
                 stop_margin: c.view_stop_margin,
                 least_factor: c.view_least_factor,
-                lookahead_s: c.view_lookahead_s,
             },
         };
         let b = &self.baseline;

@@ -359,12 +359,6 @@ const CHECKS: &[Check] = &[
     ),
     Check::Rule(view_stop_margin),
     range(
-        "controller.view_lookahead_s",
-        One(|s| s.controller.view_lookahead_s),
-        Closed(0.0, 10.0),
-        "must be in [0, 10] s",
-    ),
-    range(
         "baseline.a_hat[0]",
         Optional(|s| s.baseline.a_hat.map(|a| a[0])),
         FOCAL,
