@@ -674,9 +674,9 @@ fn the_view_guard_keeps_a_study_start_in_the_image() {
         duration_s: 30.0,
     };
     let trial = avs::study::Trial::draw(&params, 29).unwrap();
-    let guarded = trial.scenario(&params).unwrap();
-    let mut unguarded = guarded.clone();
-    unguarded.controller.view_slow_margin = 0.0;
+    let unguarded = trial.scenario(&params).unwrap();
+    let mut guarded = unguarded.clone();
+    guarded.controller.view_slow_margin = avs_core::control::ViewGuard::TENTH.slow_margin;
     let mut closest = Vec::new();
     for s in [unguarded, guarded] {
         let (summary, records) = run(s.clone(), ControllerKind::Adaptive);

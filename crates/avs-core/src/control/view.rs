@@ -97,13 +97,21 @@ impl ViewGuard {
     }
 }
 
+impl ViewGuard {
+    /// The measured choice when the guard is on: slow below a tenth of the shorter side,
+    /// least (a tenth of the rate) at 2% (`BENCHMARKS.md`, the pixel study).
+    pub const TENTH: ViewGuard = ViewGuard {
+        slow_margin: 0.1,
+        stop_margin: 0.02,
+        least_factor: 0.1,
+    };
+}
+
 impl Default for ViewGuard {
-    /// Slow below a tenth of the shorter side, least (a tenth of the rate) at 2%.
+    /// Off ([`ViewGuard::NONE`]): on the pixel study the guard kept one start's target in
+    /// the image and cost another its convergence, and its paths meet views where `R_bar`
+    /// falls back to its single-pair mode (`BENCHMARKS.md`). [`ViewGuard::TENTH`] turns it on.
     fn default() -> Self {
-        Self {
-            slow_margin: 0.1,
-            stop_margin: 0.02,
-            least_factor: 0.1,
-        }
+        ViewGuard::NONE
     }
 }

@@ -196,7 +196,8 @@ pub struct ControllerSection {
     pub schedule_at_goal: f64,
     /// The error at which the schedule's factor is halfway to 1, `e_half`.
     pub schedule_half_error: f64,
-    /// The view guard's slowing margin, a fraction of the shorter image side (0: no guard).
+    /// The view guard's slowing margin, a fraction of the shorter image side (0, the
+    /// default: no guard).
     pub view_slow_margin: f64,
     /// The view guard's margin of the least factor (below `view_slow_margin`).
     pub view_stop_margin: f64,
@@ -211,9 +212,10 @@ impl Default for ControllerSection {
         Self {
             schedule_at_goal: g.schedule.at_goal,
             schedule_half_error: g.schedule.half_error,
+            // Off unless a margin is given; then the measured stop margin and factor.
             view_slow_margin: g.view.slow_margin,
-            view_stop_margin: g.view.stop_margin,
-            view_least_factor: g.view.least_factor,
+            view_stop_margin: avs_core::control::ViewGuard::TENTH.stop_margin,
+            view_least_factor: avs_core::control::ViewGuard::TENTH.least_factor,
             rotation_gains: g.rotation,
             eta_update_gains: g.eta_update,
             translation_gains: g.translation,
@@ -793,7 +795,10 @@ mod tests {
             ("[controller]\nphi2_initial = [1]\n", "controller.phi2_initial"),
             ("[controller]\nschedule_at_goal = 0.5\n", "controller.schedule_at_goal"),
             ("[controller]\nview_least_factor = 0\n", "controller.view_least_factor"),
-            ("[controller]\nview_stop_margin = 0.2\n", "controller.view_stop_margin"),
+            (
+                "[controller]\nview_slow_margin = 0.1\nview_stop_margin = 0.2\n",
+                "controller.view_stop_margin",
+            ),
             ("[baseline]\na_hat = [0, 0, 800, 320, 240]\n", "baseline.a_hat[0]"),
             ("[baseline]\ndepth = \"far\"\n", "depth"),
         ] {
