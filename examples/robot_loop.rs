@@ -40,8 +40,6 @@ const SETTLE_FRAMES: usize = 30;
 const PRINT_EVERY: usize = 15;
 /// Give up after this much robot time, seconds.
 const BUDGET_S: f64 = 12.0;
-/// Frames of the camera held at the goal whose mean is taught.
-const TEACH_FRAMES: u64 = 16;
 
 /// The measured image error of a frame: `max_i |p_i - p_i*|`, pixels (`None`: the
 /// target points were not measured).
@@ -67,7 +65,9 @@ fn main() -> ExitCode {
 
     // Teach once, at the goal: put the camera where it must end and grab a few frames.
     // Their mean keeps one frame's sensor noise out of the goal.
-    let still: Vec<image::GrayImage> = (0..TEACH_FRAMES).map(|k| robot.camera_at_goal(k)).collect();
+    let still: Vec<image::GrayImage> = (0..avs::closed_loop::TEACH_FRAMES)
+        .map(|k| robot.camera_at_goal(k))
+        .collect();
     let desired = match mean_frame(&still) {
         Ok(mean) => mean,
         Err(e) => {

@@ -121,10 +121,11 @@ fn short_scenarios_converge_and_follow_the_ideal_trajectory() {
     ];
     // Stated bound: the pixel loop's camera stays within 2 mm and 0.15 degrees of the ideal
     // loop's, frame by frame (the pixel loop lags by its measurement noise only). Measured
-    // largest: 1.41 mm and 0.120 degrees on short-floor, in the first second, where the
-    // measured R_bar's axis is a few percent off (taught from the mean of 16 frames, its
-    // reference holds seven line families; from the one noisy frame taught before, six,
-    // and 0.033 degrees).
+    // largest: 1.41 mm and 0.120 degrees on short-floor, from its frame 2 alone: one
+    // off-plane family is missed there and R_bar comes from mode (c), theta_bar 0.21
+    // degrees off, where mode (b) is within 0.01 on every other frame. (Taught from one
+    // noisy frame, as before, that frame kept mode (b): 0.033 degrees. The bound was 0.1;
+    // mode (c)'s precision is what would bring it back.)
     const MAX_POSITION_GAP_M: f64 = 2e-3;
     const MAX_ROTATION_GAP_DEG: f64 = 0.15;
     println!("{HEADER}");
