@@ -3,12 +3,14 @@
 //! A whole study writes `trials.json` (every trial and outcome), `report.md`,
 //! `report.json` and `report.png` into `--out`. A shard (`--shard I/N`) writes only its
 //! `trials.json`; `avs bench merge DIR...` reads the shards' and writes the whole report.
+//! While it runs, each finished trial is appended to `trials.jsonl` in `--out`
+//! ([`avs::study::journal`]); `--resume` runs only the trials that journal does not hold.
 
 use super::choice::parse_controller;
 use anyhow::{bail, Context};
 use avs::closed_loop::Measure;
 use avs::output::write_text;
-use avs::study::{self, Report, Shard, ShardResults, StudyParams};
+use avs::study::{self, Journal, Report, Shard, ShardResults, StudyParams, JOURNAL_FILE};
 use avs_core::control::ControllerKind;
 use std::path::{Path, PathBuf};
 
@@ -55,6 +57,11 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long, default_value = "out/bench")]
     pub out: PathBuf,
+    /// Go on with the study journaled in `--out` (`trials.jsonl`): run only the trials it
+    /// does not hold yet. The same study and shard are required; with no journal there,
+    /// the study starts.
+    #[arg(long)]
+    pub resume: bool,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -104,7 +111,13 @@ fn run_study(args: &RunArgs) -> anyhow::Result<()> {
     };
     let shard = args.shard.unwrap_or(Shard::WHOLE);
     create_dir(&args.out)?;
-    let runs = shard.range(params.trials).len() * params.controllers.len();
+    let journal_path = args.out.join(JOURNAL_FILE);
+    let (journal, done) = if args.resume {
+        Journal::resume(&journal_path, &params, shard)?
+    } else {
+        (Journal::create(&journal_path, &params, shard)?, Vec::new())
+    };
+    let runs = (shard.range(params.trials).len() - done.len()) * params.controllers.len();
     let bar = if args.quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -122,20 +135,28 @@ fn run_study(args: &RunArgs) -> anyhow::Result<()> {
         runs,
         rayon::current_num_threads()
     );
+    if args.resume {
+        eprintln!(
+            "resuming {}: {} of {} trials already there",
+            journal_path.display(),
+            done.len(),
+            shard.range(params.trials).len()
+        );
+    }
     // Without a terminal (a batch job's log) the bar is not drawn: a line per tenth instead.
     use std::io::IsTerminal;
     let log_lines = !args.quiet && !std::io::stderr().is_terminal();
-    let done = std::sync::atomic::AtomicUsize::new(0);
+    let counted = std::sync::atomic::AtomicUsize::new(0);
     let started = std::time::Instant::now();
     let progress = || {
         bar.inc(1);
-        let k = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        let k = counted.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
         let step = |k: usize| k * PROGRESS_LINES / runs.max(1);
         if log_lines && (step(k) != step(k - 1) || k == runs) {
             eprintln!("{k}/{runs} runs, {:.0} s", started.elapsed().as_secs_f64());
         }
     };
-    let results = study::run(&params, shard, &progress)?;
+    let results = study::run_resumed(&params, shard, done, &progress, &|t| journal.append(t))?;
     bar.finish_and_clear();
     write_results(&args.out, &results)?;
     if shard == Shard::WHOLE {

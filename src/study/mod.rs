@@ -15,11 +15,13 @@
 //! the seeded results ([`report::Report::timing`]).
 
 pub(crate) mod draw;
+pub mod journal;
 mod outcome;
 pub mod plots;
 pub mod report;
 
 pub use draw::Trial;
+pub use journal::{Journal, JournalError, JOURNAL_FILE};
 pub use outcome::{Failure, Outcome};
 pub use report::Report;
 
@@ -133,6 +135,10 @@ pub enum StudyError {
     /// A trial could not be drawn.
     #[error(transparent)]
     Trial(#[from] ScenarioError),
+    /// A finished trial could not be journaled (the study stopped; the journal holds
+    /// every trial finished before).
+    #[error(transparent)]
+    Journal(#[from] JournalError),
 }
 
 /// Why shards do not merge into one study.
@@ -240,39 +246,75 @@ pub fn hidden_at_end(spec: &RunSpec, records: &[FrameRecord]) -> bool {
 
 /// Run a slice of a study on every core; `progress` is called once per finished run.
 pub fn run(params: &StudyParams, shard: Shard, progress: &(dyn Fn() + Sync)) -> Result<ShardResults, StudyError> {
+    run_resumed(params, shard, Vec::new(), progress, &|_| Ok(()))
+}
+
+/// Run the trials of a slice that `done` does not hold yet, on every core, and return
+/// them with `done`'s in index order. `progress` is called once per finished run,
+/// `finished` once per trial whose every controller has run, as soon as it has (to
+/// journal it: [`Journal::append`]); the first error it returns stops the study once the
+/// runs in flight end.
+pub fn run_resumed(
+    params: &StudyParams,
+    shard: Shard,
+    done: Vec<TrialResult>,
+    progress: &(dyn Fn() + Sync),
+    finished: &(dyn Fn(&TrialResult) -> Result<(), JournalError> + Sync),
+) -> Result<ShardResults, StudyError> {
     if params.controllers.is_empty() {
         return Err(StudyError::NoController);
     }
+    let have: std::collections::BTreeSet<usize> = done.iter().map(|t| t.trial.index).collect();
     let trials: Vec<Trial> = shard
         .range(params.trials)
+        .filter(|i| !have.contains(i))
+        .collect::<Vec<_>>()
         .into_par_iter()
         .map(|i| Trial::draw(params, i))
         .collect::<Result<_, _>>()?;
-    // One job per (trial, controller): long and short runs spread over the cores.
-    let jobs: Vec<(usize, ControllerKind)> = (0..trials.len())
-        .flat_map(|t| params.controllers.iter().map(move |&c| (t, c)))
-        .collect();
-    let outcomes: Vec<Outcome> = jobs
-        .par_iter()
-        .map(|&(t, c)| {
-            let outcome = run_one(params, &trials[t], c);
-            progress();
-            outcome
-        })
-        .collect();
     let per = params.controllers.len();
-    let trials = trials
-        .into_iter()
-        .zip(outcomes.chunks(per))
-        .map(|(trial, o)| TrialResult {
-            trial,
-            outcomes: o.to_vec(),
+    // The outcomes of each trial as its runs end; a trial is handed on when its last ends.
+    let pending: Vec<std::sync::Mutex<Vec<Option<Outcome>>>> =
+        trials.iter().map(|_| std::sync::Mutex::new(vec![None; per])).collect();
+    let failed: std::sync::Mutex<Option<JournalError>> = std::sync::Mutex::new(None);
+    let stopped = || failed.lock().map_or(true, |f| f.is_some());
+    // One job per (trial, controller): long and short runs spread over the cores.
+    let jobs: Vec<(usize, usize)> = (0..trials.len()).flat_map(|t| (0..per).map(move |c| (t, c))).collect();
+    let finished_trials: Vec<TrialResult> = jobs
+        .par_iter()
+        .filter_map(|&(t, c)| {
+            if stopped() {
+                return None;
+            }
+            let outcome = run_one(params, &trials[t], params.controllers[c]);
+            progress();
+            let complete = {
+                let mut slot = pending[t].lock().unwrap_or_else(|p| p.into_inner());
+                slot[c] = Some(outcome);
+                slot.iter()
+                    .all(Option::is_some)
+                    .then(|| slot.iter().flatten().cloned().collect())
+            }?;
+            let result = TrialResult {
+                trial: trials[t].clone(),
+                outcomes: complete,
+            };
+            if let Err(e) = finished(&result) {
+                failed.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+            }
+            Some(result)
         })
         .collect();
+    if let Some(e) = failed.into_inner().unwrap_or_else(|p| p.into_inner()) {
+        return Err(StudyError::Journal(e));
+    }
+    let mut all = done;
+    all.extend(finished_trials);
+    all.sort_by_key(|t| t.trial.index);
     Ok(ShardResults {
         study: params.clone(),
         shard,
-        trials,
+        trials: all,
     })
 }
 

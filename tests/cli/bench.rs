@@ -1,7 +1,7 @@
 //! `avs bench`: one seed gives one report, however the study is sharded; the report's
 //! figures are those of the runs it claims; bad shards and merges are refused.
 
-use crate::binary::{avs, fails_with, succeeds, temp_dir};
+use crate::binary::{avs, fails_with, no_panic, succeeds, temp_dir};
 use avs::closed_loop::{self, FrameRecord, RunSpec};
 use avs::study::report::TIMING_HEADING;
 use avs::study::{ShardResults, StudyParams, Trial};
@@ -184,4 +184,95 @@ fn a_pixel_study_runs_the_rendered_loop() {
     // the chain ran (a measured time per frame beyond the controller's microseconds).
     assert!(!o.converged && o.failure.is_some(), "{o:?}");
     assert!(o.frame_ms.unwrap() > 0.05, "{o:?}");
+}
+
+#[test]
+fn a_killed_study_resumes_from_its_journal_to_the_same_report() {
+    let dir = temp_dir("bench-resume");
+    let (whole, cut) = (dir.join("whole"), dir.join("cut"));
+    bench("21", "10", &[], &whole);
+    // Every trial is journaled: the header, then one line per trial.
+    let journal = std::fs::read_to_string(whole.join("trials.jsonl")).unwrap();
+    let lines: Vec<&str> = journal.lines().collect();
+    assert_eq!(lines.len(), 1 + 12, "header and 12 trials");
+    // A study killed after five trials, in the middle of writing the sixth.
+    std::fs::create_dir_all(&cut).unwrap();
+    let mut killed = lines[..6].join("\n");
+    killed.push('\n');
+    killed.push_str(&lines[6][..lines[6].len() / 2]);
+    std::fs::write(cut.join("trials.jsonl"), &killed).unwrap();
+    let out = avs()
+        .arg("bench")
+        .args(STUDY)
+        .arg(&cut)
+        .args(["--seed", "21", "--duration", "10", "--resume"])
+        .output()
+        .unwrap();
+    no_panic(&out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("5 of 12 trials already there"), "{stderr}");
+    assert!(stderr.contains("21 runs on"), "7 trials x 3 controllers left: {stderr}");
+    assert_eq!(seeded(&cut), seeded(&whole), "resumed against one run");
+    // The journal is whole again: the cut line dropped, the seven trials appended.
+    let resumed = std::fs::read_to_string(cut.join("trials.jsonl")).unwrap();
+    assert_eq!(resumed.lines().count(), 13);
+    assert!(resumed
+        .lines()
+        .all(|l| serde_json::from_str::<serde_json::Value>(l).is_ok()));
+    // Resuming a finished study runs nothing and changes nothing.
+    succeeds(
+        avs()
+            .arg("bench")
+            .args(STUDY)
+            .arg(&cut)
+            .args(["--seed", "21", "--duration", "10", "--resume"]),
+    );
+    assert_eq!(seeded(&cut), seeded(&whole));
+    // Another study's journal is refused, not mixed in.
+    let cut_s = cut.display().to_string();
+    fails_with(
+        &[
+            "bench",
+            "--trials",
+            "12",
+            "--controllers",
+            "adaptive,ibvs,2.5d",
+            "--measure",
+            "ideal",
+            "--quiet",
+            "--seed",
+            "22",
+            "--duration",
+            "10",
+            "--resume",
+            "--out",
+            &cut_s,
+        ],
+        "is the journal of 'avs bench --trials 12 --measure ideal --seed 21",
+    );
+    // A damaged line before the last is refused with its number.
+    let mut damaged: Vec<String> = resumed.lines().map(String::from).collect();
+    damaged[3] = "{\"not\": \"a trial\"}".into();
+    std::fs::write(cut.join("trials.jsonl"), damaged.join("\n") + "\n").unwrap();
+    fails_with(
+        &[
+            "bench",
+            "--trials",
+            "12",
+            "--controllers",
+            "adaptive,ibvs,2.5d",
+            "--measure",
+            "ideal",
+            "--quiet",
+            "--seed",
+            "21",
+            "--duration",
+            "10",
+            "--resume",
+            "--out",
+            &cut_s,
+        ],
+        "trials.jsonl, line 4:",
+    );
 }
