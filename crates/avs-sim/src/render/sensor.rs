@@ -29,56 +29,97 @@ pub fn expose(mut radiance: Vec<f32>, camera: &TrueCamera, params: &RenderParams
     };
     let (cx, cy) = ((w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0);
     let r_max2 = cx * cx + cy * cy;
+    let noisy = params.noise_sigma > 0.0 || params.shot_noise > 0.0;
+    let variance_floor = params.noise_sigma * params.noise_sigma;
     let mut out = vec![0u8; w * h];
     out.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
         // One generator per row and frame: deterministic whatever the thread schedule.
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(
             params.seed ^ frame_index.wrapping_mul(crate::hash::GOLDEN_GAMMA) ^ ((r as u64) << 40),
         );
+        let dy2 = (r as f64 - cy).powi(2);
         for (c, px) in row.iter_mut().enumerate() {
             let mut value = radiance[r * w + c] as f64 * FULL_SCALE;
             if k_vig > 0.0 {
-                let r2 = ((c as f64 - cx).powi(2) + (r as f64 - cy).powi(2)) / r_max2;
+                let r2 = ((c as f64 - cx).powi(2) + dy2) / r_max2;
                 value /= (1.0 + k_vig * r2).powi(2);
             }
             value = value * params.gain + params.offset;
-            if params.noise_sigma > 0.0 || params.shot_noise > 0.0 {
-                let var = params.noise_sigma * params.noise_sigma + params.shot_noise * value.max(0.0);
+            if noisy {
+                let sd = if params.shot_noise > 0.0 {
+                    (variance_floor + params.shot_noise * value.max(0.0)).sqrt()
+                } else {
+                    params.noise_sigma
+                };
                 let z: f64 = StandardNormal.sample(&mut rng);
-                value += var.sqrt() * z;
+                value += sd * z;
             }
-            *px = value.round().clamp(0.0, FULL_SCALE) as u8;
+            *px = quantize(value);
         }
     });
     GrayImage::from_raw(w as u32, h as u32, out).expect("buffer has width * height bytes")
 }
 
+/// The 8-bit level of `value`: clamped to `[0, 255]`, rounded half up (`floor(v + 0.5)`,
+/// no libm call: the baseline x86-64 target has no rounding instruction).
+#[inline]
+fn quantize(value: f64) -> u8 {
+    // `as u8` truncates, which is the floor of a non-negative value; NaN gives 0.
+    (value.clamp(0.0, FULL_SCALE) + 0.5) as u8
+}
+
 /// Separable Gaussian blur in place, kernel radius `ceil(3 sigma)`, edges clamped.
 fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
-    let radius = (KERNEL_RADIUS_SIGMAS * sigma).ceil() as isize;
-    let mut kernel: Vec<f32> = (-radius..=radius)
-        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp() as f32)
+    let radius = (KERNEL_RADIUS_SIGMAS * sigma).ceil() as usize;
+    let mut kernel: Vec<f32> = (0..=2 * radius)
+        .map(|i| {
+            let d = i as f64 - radius as f64;
+            (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
+        })
         .collect();
     let sum: f32 = kernel.iter().sum();
     kernel.iter_mut().for_each(|k| *k /= sum);
     let mut tmp = vec![0f32; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
-        let src = &img[r * w..(r + 1) * w];
-        for (c, out) in row.iter_mut().enumerate() {
-            *out = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, kv)| kv * src[(c as isize + k as isize - radius).clamp(0, w as isize - 1) as usize])
-                .sum();
+    tmp.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
+        blur_row(&img[r * w..(r + 1) * w], &kernel, radius, out);
+    });
+    img.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
+        out.iter_mut().for_each(|o| *o = 0.0);
+        for (k, &kv) in kernel.iter().enumerate() {
+            let src = (r + k).saturating_sub(radius).min(h - 1);
+            for (o, &x) in out.iter_mut().zip(&tmp[src * w..(src + 1) * w]) {
+                *o += kv * x;
+            }
         }
     });
-    img.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
-        for (c, out) in row.iter_mut().enumerate() {
-            *out = kernel
-                .iter()
-                .enumerate()
-                .map(|(k, kv)| kv * tmp[(r as isize + k as isize - radius).clamp(0, h as isize - 1) as usize * w + c])
-                .sum();
+}
+
+/// One row of the horizontal pass: `out[c] = sum_k kernel[k] src[clamp(c + k - radius)]`,
+/// tap by tap over the interior (a loop the compiler vectorizes), the clamped ends apart.
+fn blur_row(src: &[f32], kernel: &[f32], radius: usize, out: &mut [f32]) {
+    let w = src.len();
+    let at = |c: usize| -> f32 {
+        kernel
+            .iter()
+            .enumerate()
+            .map(|(k, kv)| kv * src[(c + k).saturating_sub(radius).min(w - 1)])
+            .sum()
+    };
+    if w <= 2 * radius {
+        for (c, o) in out.iter_mut().enumerate() {
+            *o = at(c);
         }
-    });
+        return;
+    }
+    let interior = radius..w - radius;
+    out[interior.clone()].iter_mut().for_each(|o| *o = 0.0);
+    for (k, &kv) in kernel.iter().enumerate() {
+        let shifted = &src[k..k + interior.len()];
+        for (o, &x) in out[interior.clone()].iter_mut().zip(shifted) {
+            *o += kv * x;
+        }
+    }
+    for c in (0..radius).chain(w - radius..w) {
+        out[c] = at(c);
+    }
 }
