@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Install what avs needs on Debian 12, idempotently and quietly: OpenCV 4.6 with
 # contrib (aruco, ximgproc), clang/libclang for the opencv crate's binding generator,
-# Xvfb and xdotool for the window tests (a virtual display, clicks and keys), and ViSP's
-# sample images (real photographs the tests read). Packages already present are not touched.
+# Xvfb and xdotool for the window tests (a virtual display, clicks and keys), ViSP's
+# sample images (real photographs the tests read), and Slurm with munge (the study's job
+# arrays are tested on a single-node cluster: scripts/slurm/). Packages already present
+# are not touched.
 set -euo pipefail
-packages=(libopencv-dev clang libclang-dev xvfb xdotool visp-images-data)
+packages=(libopencv-dev clang libclang-dev xvfb xdotool visp-images-data slurmctld slurmd slurm-client munge)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

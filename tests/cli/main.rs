@@ -11,4 +11,5 @@ mod live;
 mod process;
 mod render;
 mod simulate;
+mod slurm;
 mod soak;
