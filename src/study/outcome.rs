@@ -101,8 +101,18 @@ pub struct Outcome {
     /// What stopped the run before it started.
     pub error: Option<String>,
     /// Measured mean time per frame of the measurement chain and the controller (renderer
-    /// excluded), ms. Machine-dependent: not part of the seeded results.
+    /// excluded), ms. Machine-dependent: not part of the seeded results (nor are the three
+    /// below).
     pub frame_ms: Option<f64>,
+    /// The run's median time per frame, ms.
+    #[serde(default)]
+    pub frame_ms_p50: Option<f64>,
+    /// The run's 99th percentile time per frame, ms.
+    #[serde(default)]
+    pub frame_ms_p99: Option<f64>,
+    /// The run's slowest frame, ms.
+    #[serde(default)]
+    pub frame_ms_max: Option<f64>,
 }
 
 /// `diverged`: the camera ended farther from the goal than this factor of the initial
@@ -144,6 +154,9 @@ impl Outcome {
             failure: Some(Failure::NotStarted),
             error: Some(error),
             frame_ms: None,
+            frame_ms_p50: None,
+            frame_ms_p99: None,
+            frame_ms_max: None,
         }
     }
 
@@ -171,6 +184,9 @@ impl Outcome {
             failure,
             error: None,
             frame_ms: (!times.is_empty()).then(|| times.iter().sum::<f64>() / times.len() as f64),
+            frame_ms_p50: avs_core::stats::median(&times),
+            frame_ms_p99: avs_core::stats::percentile(&times, 0.99),
+            frame_ms_max: times.iter().copied().reduce(f64::max),
         }
     }
 }

@@ -5,7 +5,7 @@
 //! Everything but [`Report::timing`] is a function of the study's parameters and the
 //! trials' outcomes in index order, so one seed gives one report, however it was sharded.
 
-use super::{Failure, ShardResults, StudyParams};
+use super::{Failure, Outcome, ShardResults, StudyParams};
 use avs_core::control::ControllerKind;
 use avs_core::stats::percentile;
 use std::collections::BTreeMap;
@@ -67,6 +67,12 @@ pub struct Timing {
     pub mean_us: Option<f64>,
     /// Largest run mean, microseconds.
     pub worst_run_us: Option<f64>,
+    /// Median over the runs of each run's median frame, microseconds.
+    pub p50_us: Option<f64>,
+    /// Median over the runs of each run's 99th percentile frame, microseconds.
+    pub p99_us: Option<f64>,
+    /// The slowest frame of any run, microseconds.
+    pub worst_frame_us: Option<f64>,
 }
 
 /// The report.
@@ -154,11 +160,17 @@ impl Report {
                 failures,
                 failed_trials,
             });
-            let us: Vec<f64> = outcomes.iter().filter_map(|o| o.frame_ms.map(|ms| ms * 1e3)).collect();
+            let us = |f: fn(&Outcome) -> Option<f64>| -> Vec<f64> {
+                outcomes.iter().filter_map(|o| f(o).map(|ms| ms * 1e3)).collect()
+            };
+            let means = us(|o| o.frame_ms);
             timing.push(Timing {
                 controller,
-                mean_us: (!us.is_empty()).then(|| us.iter().sum::<f64>() / us.len() as f64),
-                worst_run_us: worst(&us),
+                mean_us: (!means.is_empty()).then(|| means.iter().sum::<f64>() / means.len() as f64),
+                worst_run_us: worst(&means),
+                p50_us: median(&us(|o| o.frame_ms_p50)),
+                p99_us: median(&us(|o| o.frame_ms_p99)),
+                worst_frame_us: worst(&us(|o| o.frame_ms_max)),
             });
         }
         Report {
@@ -291,17 +303,22 @@ impl Report {
     fn timing_markdown(&self) -> String {
         let mut md = format!(
             "\n{TIMING_HEADING}\n\nMean time per frame of the measurement chain and the controller (renderer \
-             excluded), measured while the study ran on every core of this machine.\n\n| controller | mean µs | \
-             worst run mean µs |\n|---|---|---|\n"
+             excluded), measured while the study ran on every core of this machine; per frame, the median \
+             and 99th percentile are the median over the runs of each run's, the worst frame is the slowest \
+             of all.\n\n| controller | mean µs | worst run mean µs | median frame µs | p99 frame µs | worst \
+             frame µs |\n|---|---|---|---|---|---|\n"
         );
         for t in &self.timing {
             let f = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.1}"));
             let _ = writeln!(
                 md,
-                "| {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} |",
                 t.controller.name(),
                 f(t.mean_us),
-                f(t.worst_run_us)
+                f(t.worst_run_us),
+                f(t.p50_us),
+                f(t.p99_us),
+                f(t.worst_frame_us)
             );
         }
         md

@@ -52,7 +52,7 @@ fn seeded(dir: &Path) -> (String, serde_json::Value, serde_json::Value) {
     trials.as_object_mut().unwrap().remove("shard");
     for t in trials["trials"].as_array_mut().unwrap() {
         for o in t["outcomes"].as_array_mut().unwrap() {
-            o.as_object_mut().unwrap().remove("frame_ms");
+            o.as_object_mut().unwrap().retain(|k, _| !k.starts_with("frame_ms"));
         }
     }
     (results.to_string(), json, trials)
@@ -184,6 +184,16 @@ fn a_pixel_study_runs_the_rendered_loop() {
     // the chain ran (a measured time per frame beyond the controller's microseconds).
     assert!(!o.converged && o.failure.is_some(), "{o:?}");
     assert!(o.frame_ms.unwrap() > 0.05, "{o:?}");
+    // The run's frame times: median <= p99 <= slowest, and the mean within them.
+    let (p50, p99, max) = (
+        o.frame_ms_p50.unwrap(),
+        o.frame_ms_p99.unwrap(),
+        o.frame_ms_max.unwrap(),
+    );
+    assert!(
+        0.0 < p50 && p50 <= p99 && p99 <= max && o.frame_ms.unwrap() <= max,
+        "{o:?}"
+    );
 }
 
 #[test]

@@ -126,7 +126,7 @@ fn seeded(dir: &Path) -> (String, serde_json::Value) {
     trials.as_object_mut().unwrap().remove("shard");
     for t in trials["trials"].as_array_mut().unwrap() {
         for o in t["outcomes"].as_array_mut().unwrap() {
-            o.as_object_mut().unwrap().remove("frame_ms");
+            o.as_object_mut().unwrap().retain(|k, _| !k.starts_with("frame_ms"));
         }
     }
     (results.to_string(), trials)
