@@ -54,6 +54,9 @@ SlurmctldHost=$host
 SlurmUser=$user
 SlurmdUser=$user
 AuthType=auth/munge
+# Job credentials live 10 s (default 120): this is also how long a requeued job waits
+# before it may start again.
+AuthInfo=cred_expire=10
 CredType=cred/munge
 ProctrackType=proctrack/linuxproc
 TaskPlugin=task/none

@@ -176,18 +176,13 @@ fn a_study_runs_as_a_slurm_job_array_and_a_killed_task_resumes() {
         .to_string();
 
     // Kill task 1 once it has journaled its first trial and before its last: requeued, it
-    // starts again (made eligible at once, instead of after Slurm's requeue delay).
+    // starts again once its old credential has expired (10 s on this cluster).
     let journal = out.join("shard-1/trials.jsonl");
     wait_for("task 1's first trial", STUDY_TIMEOUT, || lines(&journal) >= 2);
     let done_when_killed = lines(&journal) - 1;
     let task = format!("{array}_1");
     cluster.run("scontrol", &["requeue", &task]);
     assert!(done_when_killed < 3, "task 1 ended before it was killed");
-    // Requeued, it first completes its kill, then waits as pending.
-    wait_for("task 1 pending again", STUDY_TIMEOUT, || {
-        cluster.run("squeue", &["-h", "-j", &task, "-o", "%T"]).trim() == "PENDING"
-    });
-    cluster.run("scontrol", &["update", &format!("JobId={task}"), "StartTime=now"]);
     wait_for("the array and the merge", STUDY_TIMEOUT, || {
         cluster.run("squeue", &["-h", "-o", "%i %T"]).trim().is_empty()
     });

@@ -627,3 +627,81 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
     assert_eq!(found, 24, "strong_sigma {default_sigma}");
     assert!(worst < 0.05, "{worst} deg");
 }
+
+/// A family the tracker loses while the rest still gives `R_bar` by mode (a) or (b) does
+/// not send the frame to a full detection (which a family lost frame after frame would do
+/// every frame); the next periodic detection finds it again.
+#[test]
+fn a_family_lost_by_the_tracker_waits_for_the_periodic_detection() {
+    let world = alcove(7);
+    let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
+    let (reference, model, params) = teach(&world, &camera);
+    let every = params.redetect_every;
+    let in_plane = reference
+        .families
+        .iter()
+        .position(|f| f.in_plane)
+        .expect("an in-plane family");
+    let mut estimator = Estimator::new(reference, params);
+    let frame = |k: u64| {
+        let pose = Pose::from_rotation_vector(
+            Vec3::new(0.02, -0.03, 0.2 + 0.001 * k as f64),
+            Vec3::new(0.02, -0.01, 0.05),
+        ) * world.desired_from_world;
+        render(&world, &camera, &pose, &RenderParams::default(), k)
+    };
+    let points = |image: &image::GrayImage| {
+        fiducial::teach(image, &model, None, &fiducial::Params::default())
+            .unwrap()
+            .points
+    };
+    let first = frame(0);
+    let detected = estimator.process(&first, Some(&points(&first)));
+    let FamilyStatus::Matched { current } = detected.status[in_plane] else {
+        panic!("the in-plane family in the first frame: {:?}", detected.status);
+    };
+    assert!(!detected.tracked && detected.estimate.is_ok());
+    // The next frame with that family's edges painted over: it cannot be tracked.
+    let mut hidden = frame(1);
+    let gray = image::Luma([hidden.get_pixel(5, 5)[0]]);
+    for seg in &detected.families[current].segments {
+        let steps = (seg.b.u - seg.a.u).hypot(seg.b.v - seg.a.v).ceil() as usize + 1;
+        for s in 0..=steps {
+            let t = s as f64 / steps as f64;
+            let (u, v) = (seg.a.u + t * (seg.b.u - seg.a.u), seg.a.v + t * (seg.b.v - seg.a.v));
+            for du in -6i64..=6 {
+                for dv in -6i64..=6 {
+                    let (x, y) = (u.round() as i64 + du, v.round() as i64 + dv);
+                    if (0..640).contains(&x) && (0..480).contains(&y) {
+                        hidden.put_pixel(x as u32, y as u32, gray);
+                    }
+                }
+            }
+        }
+    }
+    let lost = estimator.process(&hidden, Some(&points(&hidden)));
+    assert_eq!(lost.status[in_plane], FamilyStatus::Lost, "{:?}", lost.status);
+    let mode = lost.estimate.as_ref().map(|e| e.mode).expect("R_bar from the rest");
+    assert!(matches!(mode, Mode::Paper | Mode::Plane), "{mode:?}");
+    assert!(lost.tracked, "the frame was sent to a detection");
+    // Tracked without it until the periodic detection, which finds it again.
+    for k in 2..=every as u64 {
+        let image = frame(k);
+        let result = estimator.process(&image, Some(&points(&image)));
+        assert!(result.estimate.is_ok(), "frame {k}: {:?}", result.estimate);
+        if k < every as u64 {
+            assert!(
+                result.tracked && result.status[in_plane] == FamilyStatus::Lost,
+                "frame {k}: {:?}",
+                result.status
+            );
+        } else {
+            assert!(!result.tracked, "frame {k}: the periodic detection");
+            assert!(
+                matches!(result.status[in_plane], FamilyStatus::Matched { .. }),
+                "frame {k}: {:?}",
+                result.status
+            );
+        }
+    }
+}

@@ -7,8 +7,10 @@
 //! family that keeps at least `track_keep` of its segments keeps its label and gets its
 //! vanishing point refitted, provided it still meets the labelling's standards (its
 //! uncertainty at most `max_pair_sigma`, its fit consistent with its segments). If a
-//! family is lost, the frame is processed from scratch (families back in view are found
-//! again), and the tracked rest is used if that fails; if `R_bar` cannot be formed from the
+//! family is lost and the tracked rest still gives `R_bar` by a mode as good as the last
+//! frame's, the rest is used and the family is looked for at the next periodic detection
+//! (every `redetect_every` frames); otherwise the frame is processed from scratch
+//! (families back in view are found again), and the tracked rest is used if that fails; if `R_bar` cannot be formed from the
 //! tracked families, the frame is processed from scratch. The last accepted `R_bar` is
 //! kept for `prior_max_age` frames as mode (c)'s prior. `track_keep` counts against the family's size when it was last detected, so a
 //! family cannot thin out frame by frame.
@@ -16,7 +18,7 @@
 use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
 use super::segments::{self, Segment};
-use super::{check_image, FamilyStatus, FrameResult, Params, Reference, VanishingError};
+use super::{check_image, FamilyStatus, FrameResult, Mode, Params, Reference, VanishingError};
 use avs_core::geometry::homography::{self, apply};
 use avs_core::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
@@ -41,6 +43,17 @@ pub struct Estimator {
     prior: Option<(Mat3, usize)>,
     /// Frames tracked since the last detection.
     tracked_frames: usize,
+    /// The mode of the last frame's `R_bar` (`None`: it had none).
+    last_mode: Option<Mode>,
+}
+
+/// Whether a partly tracked frame's `R_bar` comes by a mode as good as `last`'s: (a) and
+/// (b) use two or more off-plane pairs, (c) one (and is the least precise).
+fn keeps_mode(result: &FrameResult, last: Option<Mode>) -> bool {
+    matches!(
+        (result.estimate.as_ref().map(|e| e.mode), last),
+        (Ok(Mode::Paper | Mode::Plane), _) | (Ok(Mode::Single), Some(Mode::Single))
+    )
 }
 
 impl Estimator {
@@ -52,6 +65,7 @@ impl Estimator {
             last: None,
             prior: None,
             tracked_frames: 0,
+            last_mode: None,
         }
     }
 
@@ -64,6 +78,7 @@ impl Estimator {
     pub fn reset(&mut self) {
         self.last = None;
         self.prior = None;
+        self.last_mode = None;
     }
 
     /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
@@ -90,10 +105,17 @@ impl Estimator {
         // Every `redetect_every` frames the frame is detected anyway: the families of a
         // detection are the segments the reference was fitted to when the view is close to
         // the desired one, so their measurement biases cancel in R_bar.
+        //
+        // A family lost while the tracked rest still gives `R_bar` by a mode as good as
+        // the last frame's waits for that periodic detection: a family the tracker loses
+        // frame after frame (one that a detection finds again, and the next frame loses
+        // again) would otherwise cost a full detection every frame.
         let due = self.params.redetect_every > 0 && self.tracked_frames + 1 >= self.params.redetect_every;
+        let last_mode = self.last_mode;
         let partial = match self.track(image, g_px.as_ref()) {
-            Some((result, true)) if !due => {
+            Some((result, complete)) if !due && (complete || keeps_mode(&result, last_mode)) => {
                 self.tracked_frames += 1;
+                self.last_mode = result.estimate.as_ref().ok().map(|e| e.mode);
                 return result;
             }
             Some((result, _)) => Some(result),
@@ -102,13 +124,15 @@ impl Estimator {
         self.tracked_frames = 0;
         let kept = self.last.clone();
         let detected = self.detect(image, g_px.as_ref());
-        match partial {
+        let result = match partial {
             Some(result) if detected.estimate.is_err() => {
                 self.last = kept;
                 result
             }
             _ => detected,
-        }
+        };
+        self.last_mode = result.estimate.as_ref().ok().map(|e| e.mode);
+        result
     }
 
     /// A frame that could not be processed: every family lost, no tracking state kept.
