@@ -44,6 +44,20 @@ pub fn succeeds(cmd: &mut Command) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// A study's `trials.json` in `dir` without what is measured rather than seeded: the
+/// shard it came from and each outcome's frame times.
+pub fn seeded_trials(dir: &Path) -> serde_json::Value {
+    let mut trials: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("trials.json")).unwrap()).unwrap();
+    trials.as_object_mut().unwrap().remove("shard");
+    for t in trials["trials"].as_array_mut().unwrap() {
+        for o in t["outcomes"].as_array_mut().unwrap() {
+            o.as_object_mut().unwrap().retain(|k, _| !k.starts_with("frame_ms"));
+        }
+    }
+    trials
+}
+
 /// Split a CSV line, honouring quoted fields.
 pub fn fields(line: &str) -> Vec<String> {
     let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);

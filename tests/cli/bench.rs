@@ -1,7 +1,7 @@
 //! `avs bench`: one seed gives one report, however the study is sharded; the report's
 //! figures are those of the runs it claims; bad shards and merges are refused.
 
-use crate::binary::{avs, fails_with, no_panic, succeeds, temp_dir};
+use crate::binary::{avs, fails_with, no_panic, seeded_trials, succeeds, temp_dir};
 use avs::closed_loop::{self, FrameRecord, RunSpec};
 use avs::study::report::TIMING_HEADING;
 use avs::study::{ShardResults, StudyParams, Trial};
@@ -47,15 +47,7 @@ fn seeded(dir: &Path) -> (String, serde_json::Value, serde_json::Value) {
         .unwrap()
         .remove("timing")
         .expect("timing in report.json");
-    let mut trials: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("trials.json")).unwrap()).unwrap();
-    trials.as_object_mut().unwrap().remove("shard");
-    for t in trials["trials"].as_array_mut().unwrap() {
-        for o in t["outcomes"].as_array_mut().unwrap() {
-            o.as_object_mut().unwrap().retain(|k, _| !k.starts_with("frame_ms"));
-        }
-    }
-    (results.to_string(), json, trials)
+    (results.to_string(), json, seeded_trials(dir))
 }
 
 #[test]
@@ -240,49 +232,22 @@ fn a_killed_study_resumes_from_its_journal_to_the_same_report() {
     );
     assert_eq!(seeded(&cut), seeded(&whole));
     // Another study's journal is refused, not mixed in.
-    let cut_s = cut.display().to_string();
+    let resume = |seed: &str| -> Vec<String> {
+        let mut args: Vec<String> = ["bench"].iter().chain(&STUDY).map(|s| s.to_string()).collect();
+        args.push(cut.display().to_string());
+        args.extend(["--seed", seed, "--duration", "10", "--resume"].map(String::from));
+        args
+    };
+    fn as_strs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
     fails_with(
-        &[
-            "bench",
-            "--trials",
-            "12",
-            "--controllers",
-            "adaptive,ibvs,2.5d",
-            "--measure",
-            "ideal",
-            "--quiet",
-            "--seed",
-            "22",
-            "--duration",
-            "10",
-            "--resume",
-            "--out",
-            &cut_s,
-        ],
+        &as_strs(&resume("22")),
         "is the journal of 'avs bench --trials 12 --measure ideal --seed 21",
     );
     // A damaged line before the last is refused with its number.
     let mut damaged: Vec<String> = resumed.lines().map(String::from).collect();
     damaged[3] = "{\"not\": \"a trial\"}".into();
     std::fs::write(cut.join("trials.jsonl"), damaged.join("\n") + "\n").unwrap();
-    fails_with(
-        &[
-            "bench",
-            "--trials",
-            "12",
-            "--controllers",
-            "adaptive,ibvs,2.5d",
-            "--measure",
-            "ideal",
-            "--quiet",
-            "--seed",
-            "21",
-            "--duration",
-            "10",
-            "--resume",
-            "--out",
-            &cut_s,
-        ],
-        "trials.jsonl, line 4:",
-    );
+    fails_with(&as_strs(&resume("21")), "trials.jsonl, line 4:");
 }

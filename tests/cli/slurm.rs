@@ -4,7 +4,7 @@
 //! mid-run and requeued and goes on from its journal, and the merged report equals a
 //! one-machine run of the same seed.
 
-use crate::binary::{avs, succeeds, temp_dir};
+use crate::binary::{avs, seeded_trials, succeeds, temp_dir};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -121,15 +121,7 @@ fn seeded(dir: &Path) -> (String, serde_json::Value) {
     let (results, _timing) = md
         .split_once(avs::study::report::TIMING_HEADING)
         .expect("a timing section");
-    let mut trials: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("trials.json")).unwrap()).unwrap();
-    trials.as_object_mut().unwrap().remove("shard");
-    for t in trials["trials"].as_array_mut().unwrap() {
-        for o in t["outcomes"].as_array_mut().unwrap() {
-            o.as_object_mut().unwrap().retain(|k, _| !k.starts_with("frame_ms"));
-        }
-    }
-    (results.to_string(), trials)
+    (results.to_string(), seeded_trials(dir))
 }
 
 #[test]

@@ -119,15 +119,15 @@ fn short_scenarios_converge_and_follow_the_ideal_trajectory() {
             "[initial]\nposition_m = [-0.06, -0.05, -0.2]\nrotation_deg = [-6, 4, 20]\n",
         ),
     ];
-    // Stated bound: the pixel loop's camera stays within 2 mm and 0.15 degrees of the ideal
+    // Stated bound: the pixel loop's camera stays within 2 mm and 0.1 degrees of the ideal
     // loop's, frame by frame (the pixel loop lags by its measurement noise only). Measured
-    // largest: 1.41 mm and 0.120 degrees on short-floor, from its frame 2 alone: one
-    // off-plane family is missed there and R_bar comes from mode (c), theta_bar 0.21
-    // degrees off, where mode (b) is within 0.01 on every other frame. (Taught from one
-    // noisy frame, as before, that frame kept mode (b): 0.033 degrees. The bound was 0.1;
-    // mode (c)'s precision is what would bring it back.)
+    // largest: 0.77 mm and 0.041 degrees (short-offset), 0.56 mm and 0.035 degrees
+    // (short-floor). A detection that misses an off-plane family the tracker still has no
+    // longer replaces the tracked frame with mode (c): on short-floor that had cost 0.120
+    // degrees from one frame (theta_bar 0.21 degrees off), and 1.35 degrees once such a
+    // mode (c) frame was tracked for ten frames.
     const MAX_POSITION_GAP_M: f64 = 2e-3;
-    const MAX_ROTATION_GAP_DEG: f64 = 0.15;
+    const MAX_ROTATION_GAP_DEG: f64 = 0.1;
     println!("{HEADER}");
     for s in cases {
         let d = s.desired.distance_m;

@@ -381,7 +381,8 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
 }
 
 /// A 60-frame approach from a random pose to the desired one: most frames after the first
-/// are tracked, the labels never change (through the re-detections too) and `theta_bar`
+/// are tracked, the labels never change (a tracked frame may only lose a family until the
+/// next detection, and every detection labels the first frame's families) and `theta_bar`
 /// stays within 0.1 degree.
 #[test]
 fn tracking_follows_the_families_along_an_approach() {
@@ -410,7 +411,7 @@ fn tracking_follows_the_families_along_an_approach() {
         fiducial::teach(&desired, &model, None, &fiducial::Params::default()).unwrap(),
         fiducial::Params::default(),
     );
-    let (mut tracked, mut worst, mut labels) = (0, 0.0f64, None);
+    let (mut tracked, mut worst, mut labels, mut first_labels) = (0, 0.0f64, None::<Vec<usize>>, None::<Vec<usize>>);
     for (k, step) in path.iter().enumerate() {
         let camera_from_desired = step.desired_from_camera.inverse();
         let image = render(
@@ -430,8 +431,17 @@ fn tracking_follows_the_families_along_an_approach() {
             tracked += 1;
         }
         let pairs: Vec<usize> = result.pairs().iter().map(|p| p.0).collect();
-        if let Some(previous) = &labels {
-            assert_eq!(&pairs, previous, "frame {k}: labels changed");
+        // A tracked frame labels no family the frame before did not (a family the tracker
+        // loses waits for the next detection); every detection labels the first frame's.
+        match (&labels, &first_labels) {
+            (Some(previous), _) if result.tracked => {
+                assert!(
+                    pairs.iter().all(|p| previous.contains(p)),
+                    "frame {k}: {pairs:?} after {previous:?}"
+                )
+            }
+            (_, Some(first)) => assert_eq!(&pairs, first, "frame {k}: a detection's labels changed"),
+            _ => first_labels = Some(pairs.clone()),
         }
         labels = Some(pairs);
     }

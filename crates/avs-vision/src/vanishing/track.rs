@@ -10,7 +10,8 @@
 //! family is lost and the tracked rest still gives `R_bar` by a mode as good as the last
 //! frame's, the rest is used and the family is looked for at the next periodic detection
 //! (every `redetect_every` frames); otherwise the frame is processed from scratch
-//! (families back in view are found again), and the tracked rest is used if that fails; if `R_bar` cannot be formed from the
+//! (families back in view are found again), and the tracked rest is used if that fails
+//! or gives `R_bar` only by a worse mode; if `R_bar` cannot be formed from the
 //! tracked families, the frame is processed from scratch. The last accepted `R_bar` is
 //! kept for `prior_max_age` frames as mode (c)'s prior. `track_keep` counts against the family's size when it was last detected, so a
 //! family cannot thin out frame by frame.
@@ -54,6 +55,15 @@ fn keeps_mode(result: &FrameResult, last: Option<Mode>) -> bool {
         (result.estimate.as_ref().map(|e| e.mode), last),
         (Ok(Mode::Paper | Mode::Plane), _) | (Ok(Mode::Single), Some(Mode::Single))
     )
+}
+
+/// How good a frame's `R_bar` is: none 0, by mode (c) 1, by mode (a) or (b) 2.
+fn mode_rank(result: &FrameResult) -> u8 {
+    match result.estimate.as_ref().map(|e| e.mode) {
+        Err(_) => 0,
+        Ok(Mode::Single) => 1,
+        Ok(Mode::Paper | Mode::Plane) => 2,
+    }
 }
 
 impl Estimator {
@@ -124,8 +134,11 @@ impl Estimator {
         self.tracked_frames = 0;
         let kept = self.last.clone();
         let detected = self.detect(image, g_px.as_ref());
+        // The tracked frame stands if the detection gives no R_bar, or a worse mode (a
+        // detection that misses an off-plane family the tracker kept would leave mode (c),
+        // the least precise, to be tracked until the next detection).
         let result = match partial {
-            Some(result) if detected.estimate.is_err() => {
+            Some(result) if mode_rank(&detected) < mode_rank(&result) => {
                 self.last = kept;
                 result
             }
