@@ -73,10 +73,7 @@ pub struct Journal {
 impl Journal {
     /// Start a new journal at `path` (an existing one is replaced).
     pub fn create(path: &Path, study: &StudyParams, shard: Shard) -> Result<Journal, JournalError> {
-        let io = |source| JournalError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
+        let io = io_error(path);
         let file = File::create(path).map_err(io)?;
         let journal = Journal {
             path: path.to_path_buf(),
@@ -93,10 +90,7 @@ impl Journal {
     /// Open the journal at `path` to go on with it, with the trials it already holds; a
     /// journal that does not exist yet is created.
     pub fn resume(path: &Path, study: &StudyParams, shard: Shard) -> Result<(Journal, Vec<TrialResult>), JournalError> {
-        let io = |source| JournalError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
+        let io = io_error(path);
         let file = match File::open(path) {
             Ok(f) => f,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -107,31 +101,24 @@ impl Journal {
         let Some((trials, kept_bytes)) = read(path, BufReader::new(file), study, shard)? else {
             return Ok((Journal::create(path, study, shard)?, Vec::new()));
         };
-        let file = OpenOptions::new().write(true).open(path).map_err(io)?;
-        // Drop a cut last line before appending after it.
+        // Appending: every write goes to the end, after the cut last line is dropped.
+        let file = OpenOptions::new().append(true).open(path).map_err(io)?;
         file.set_len(kept_bytes).map_err(io)?;
         let journal = Journal {
             path: path.to_path_buf(),
             file: Mutex::new(file),
         };
-        journal.seek_end()?;
         Ok((journal, trials))
     }
 
     /// Append one finished trial, flushed and synced to disk before this returns.
     pub fn append(&self, trial: &TrialResult) -> Result<(), JournalError> {
-        let line = serde_json::to_string(trial).map_err(|e| JournalError::Io {
-            path: self.path.clone(),
-            source: e.into(),
-        })?;
+        let line = serde_json::to_string(trial).map_err(|e| io_error(&self.path)(e.into()))?;
         self.append_line(&line)
     }
 
     fn append_line(&self, line: &str) -> Result<(), JournalError> {
-        let io = |source| JournalError::Io {
-            path: self.path.clone(),
-            source,
-        };
+        let io = io_error(&self.path);
         // A poisoned lock only means another writer panicked; the file itself is whole
         // up to its last complete line.
         let mut file = self.file.lock().unwrap_or_else(|p| p.into_inner());
@@ -141,17 +128,6 @@ impl Journal {
         file.write_all(&bytes).map_err(io)?;
         file.flush().map_err(io)?;
         file.sync_data().map_err(io)
-    }
-
-    fn seek_end(&self) -> Result<(), JournalError> {
-        use std::io::Seek;
-        let mut file = self.file.lock().unwrap_or_else(|p| p.into_inner());
-        file.seek(std::io::SeekFrom::End(0))
-            .map(|_| ())
-            .map_err(|source| JournalError::Io {
-                path: self.path.clone(),
-                source,
-            })
     }
 }
 
@@ -172,10 +148,7 @@ fn read(
     let mut buf = String::new();
     loop {
         buf.clear();
-        let n = reader.read_line(&mut buf).map_err(|source| JournalError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let n = reader.read_line(&mut buf).map_err(io_error(path))?;
         if n == 0 {
             break;
         }
@@ -231,6 +204,14 @@ fn read(
         trials.push(trial);
     }
     Ok(Some((trials, kept)))
+}
+
+/// Wraps an I/O failure on the journal at `path`.
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> JournalError + Copy + '_ {
+    move |source| JournalError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// A study and shard in words, for errors.

@@ -31,6 +31,8 @@ struct Tracked {
     families: Vec<(usize, Family, usize)>,
     /// Target homography desired -> that frame, pixels.
     g_n: Option<Mat3>,
+    /// The mode of that frame's `R_bar`.
+    mode: Mode,
 }
 
 /// The stateful vanishing-point stage.
@@ -44,8 +46,6 @@ pub struct Estimator {
     prior: Option<(Mat3, usize)>,
     /// Frames tracked since the last detection.
     tracked_frames: usize,
-    /// The mode of the last frame's `R_bar` (`None`: it had none).
-    last_mode: Option<Mode>,
 }
 
 /// Whether a partly tracked frame's `R_bar` comes by a mode as good as `last`'s: (a) and
@@ -75,7 +75,6 @@ impl Estimator {
             last: None,
             prior: None,
             tracked_frames: 0,
-            last_mode: None,
         }
     }
 
@@ -88,7 +87,6 @@ impl Estimator {
     pub fn reset(&mut self) {
         self.last = None;
         self.prior = None;
-        self.last_mode = None;
     }
 
     /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
@@ -121,11 +119,10 @@ impl Estimator {
         // frame after frame (one that a detection finds again, and the next frame loses
         // again) would otherwise cost a full detection every frame.
         let due = self.params.redetect_every > 0 && self.tracked_frames + 1 >= self.params.redetect_every;
-        let last_mode = self.last_mode;
+        let last_mode = self.last.as_ref().map(|t| t.mode);
         let partial = match self.track(image, g_px.as_ref()) {
             Some((result, complete)) if !due && (complete || keeps_mode(&result, last_mode)) => {
                 self.tracked_frames += 1;
-                self.last_mode = result.estimate.as_ref().ok().map(|e| e.mode);
                 return result;
             }
             Some((result, _)) => Some(result),
@@ -137,15 +134,13 @@ impl Estimator {
         // The tracked frame stands if the detection gives no R_bar, or a worse mode (a
         // detection that misses an off-plane family the tracker kept would leave mode (c),
         // the least precise, to be tracked until the next detection).
-        let result = match partial {
+        match partial {
             Some(result) if mode_rank(&detected) < mode_rank(&result) => {
                 self.last = kept;
                 result
             }
             _ => detected,
-        };
-        self.last_mode = result.estimate.as_ref().ok().map(|e| e.mode);
-        result
+        }
     }
 
     /// A frame that could not be processed: every family lost, no tracking state kept.
@@ -220,7 +215,7 @@ impl Estimator {
                 None => FamilyStatus::Lost,
             })
             .collect();
-        self.last = result.is_ok().then(|| Tracked {
+        self.last = result.as_ref().ok().map(|est| Tracked {
             families: labels
                 .iter()
                 .enumerate()
@@ -232,6 +227,7 @@ impl Estimator {
                 })
                 .collect(),
             g_n: g_px.copied(),
+            mode: est.mode,
         });
         FrameResult {
             families: found,
