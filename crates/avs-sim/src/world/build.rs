@@ -5,7 +5,7 @@
 //! that the seed moves by up to `variation * spread` of itself. The draws happen in the
 //! order of the builders' calls, always the same, so a seed always gives the same world.
 
-use super::{Albedo, Clutter, Layout, LineFamily, Pattern, Polarity, Surface, TargetSpec, World, WorldSpec};
+use super::{Albedo, ClutterSpec, Layout, LineFamily, Pattern, Polarity, Surface, TargetSpec, World, WorldSpec};
 use crate::hash::splitmix64;
 use avs_core::geometry::{so3, Pose, Vec3};
 use rand::{Rng, SeedableRng};
@@ -91,9 +91,9 @@ struct Builder {
 
 impl Builder {
     /// Distractors of cell side `cell` metres; `salt` tells the surfaces' placements apart.
-    fn clutter(&self, salt: u64, cell: f64) -> Option<Clutter> {
+    fn clutter(&self, salt: u64, cell: f64) -> Option<ClutterSpec> {
         let (density, seed) = self.clutter;
-        (density > 0.0).then_some(Clutter {
+        (density > 0.0).then_some(ClutterSpec {
             cell,
             density,
             seed: splitmix64(seed ^ salt),
@@ -170,7 +170,7 @@ impl World {
 }
 
 /// Axis-aligned rectangle helper: `x`/`y`/`z` ranges, one of them degenerate (the plane).
-fn rect(name: &'static str, lo: Vec3, hi: Vec3, pattern: Pattern, clutter: Option<Clutter>) -> Surface {
+fn rect(name: &'static str, lo: Vec3, hi: Vec3, pattern: Pattern, clutter: Option<ClutterSpec>) -> Surface {
     let center = (lo + hi) / 2.0;
     let ext = hi - lo;
     // The two non-degenerate axes, in x, y, z order.
@@ -180,13 +180,14 @@ fn rect(name: &'static str, lo: Vec3, hi: Vec3, pattern: Pattern, clutter: Optio
         e[k] = 1.0;
         e
     };
+    let half = [ext[dims[0]].abs() / 2.0, ext[dims[1]].abs() / 2.0];
     Surface {
         name,
         center,
         axes: [axis(dims[0]), axis(dims[1])],
-        half: [ext[dims[0]].abs() / 2.0, ext[dims[1]].abs() / 2.0],
+        half,
         pattern,
-        clutter,
+        clutter: clutter.map(|c| c.tabulate(half)),
     }
 }
 

@@ -17,11 +17,15 @@
 //! * `wall`: the plate on a large wall of stripes and distractor blobs.
 //! * `floor`: the plate on a large wall standing on a floor tiled at an angle to it.
 
-use crate::hash::{splitmix64, GOLDEN_GAMMA};
 use avs_core::design::{CENTER_DISK_RADIUS_RATIO, MARK_FRACTION, MARK_RADIUS_RATIO};
 use avs_core::geometry::{Pose, Vec3};
 
 mod build;
+mod clutter;
+mod uniform;
+
+pub(crate) use clutter::{Clutter, ClutterSpec};
+use uniform::circle_meets_box;
 
 pub use avs_core::design::{MarkerBits, Polarity};
 
@@ -132,18 +136,6 @@ impl Pattern {
             b,
         }
     }
-}
-
-/// Random distractor blobs (disks, ellipses, rotated rectangles, rings) laid on a surface,
-/// one at most per cell of a grid, placed by hashing the cell index: O(1) per sample.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Clutter {
-    /// Grid cell side in metres.
-    pub(crate) cell: f64,
-    /// Probability that a cell holds a blob, `0..=1`.
-    pub(crate) density: f64,
-    /// Seed of the placement.
-    pub(crate) seed: u64,
 }
 
 /// A textured planar rectangle: `center + s1 axes[0] + s2 axes[1]`, `|s_k| <= half[k]`.
@@ -369,80 +361,12 @@ impl TargetSpec {
 
 /// `floor` without a libm call (the baseline x86-64 target has no rounding instruction).
 #[inline]
-fn fast_floor(x: f64) -> f64 {
+pub(crate) fn fast_floor(x: f64) -> f64 {
     let t = x as i64 as f64;
     if t > x {
         t - 1.0
     } else {
         t
-    }
-}
-
-/// A uniform number in `[0, 1)` from the top 53 bits of a hash.
-fn unit_from_hash(h: u64) -> f64 {
-    (h >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// Mixes a clutter cell's second index into its hash (the first uses [`GOLDEN_GAMMA`]).
-const CELL_J_MULTIPLIER: u64 = 0xC2B2_AE3D_27D4_EB4F;
-/// A blob's size (its radius or half length) as a fraction of the cell: from this...
-const BLOB_SIZE_MIN: f64 = 0.12;
-/// ... to this much more.
-const BLOB_SIZE_RANGE: f64 = 0.22;
-/// Room kept free around a blob inside its cell, in blob sizes.
-const BLOB_MARGIN_SIZES: f64 = 1.5;
-/// Aspect ratio of ellipses and rectangles: from this...
-const BLOB_ASPECT_MIN: f64 = 0.4;
-/// ... to this much more (up to 1).
-const BLOB_ASPECT_RANGE: f64 = 0.6;
-/// Gray of a blob: from this...
-const BLOB_GRAY_MIN: f64 = 0.05;
-/// ... to this much more.
-const BLOB_GRAY_RANGE: f64 = 0.9;
-/// Inner radius of a ring, in blob sizes.
-const RING_INNER: f64 = 0.55;
-
-impl Clutter {
-    /// The blob covering local point `(s1, s2)`, if any: its gray.
-    fn blob_at(&self, s1: f64, s2: f64) -> Option<Albedo> {
-        let (ci, cj) = (fast_floor(s1 / self.cell), fast_floor(s2 / self.cell));
-        let mut h = splitmix64(
-            self.seed
-                ^ (ci as i64 as u64).wrapping_mul(GOLDEN_GAMMA)
-                ^ (cj as i64 as u64).wrapping_mul(CELL_J_MULTIPLIER),
-        );
-        let mut next = || {
-            h = splitmix64(h);
-            unit_from_hash(h)
-        };
-        if next() >= self.density {
-            return None;
-        }
-        let kind = (next() * 4.0) as u32;
-        let size = self.cell * (BLOB_SIZE_MIN + BLOB_SIZE_RANGE * next());
-        let margin = size * BLOB_MARGIN_SIZES;
-        let cx = (ci * self.cell) + margin + (self.cell - 2.0 * margin).max(0.0) * next();
-        let cy = (cj * self.cell) + margin + (self.cell - 2.0 * margin).max(0.0) * next();
-        let (dx, dy) = (s1 - cx, s2 - cy);
-        // Every shape lies within sqrt(2) size of its centre: reject before any trigonometry.
-        if dx * dx + dy * dy > 2.0 * size * size {
-            return None;
-        }
-        let angle = std::f64::consts::PI * next();
-        let aspect = BLOB_ASPECT_MIN + BLOB_ASPECT_RANGE * next();
-        let gray = (BLOB_GRAY_MIN + BLOB_GRAY_RANGE * next()) as Albedo;
-        let (s, c) = angle.sin_cos();
-        let (x, y) = (c * dx + s * dy, -s * dx + c * dy);
-        let inside = match kind {
-            0 => x * x + y * y <= size * size,
-            1 => (x / size).powi(2) + (y / (size * aspect)).powi(2) <= 1.0,
-            2 => x.abs() <= size && y.abs() <= size * aspect,
-            _ => {
-                let r2 = x * x + y * y;
-                r2 <= size * size && r2 >= (RING_INNER * size).powi(2)
-            }
-        };
-        inside.then_some(gray)
     }
 }
 
