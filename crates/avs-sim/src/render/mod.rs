@@ -11,7 +11,10 @@
 //!    the pixel's area whose error is noise (a regular grid would snap near-vertical and
 //!    near-horizontal edges to `1/n` px, which straight-line measurements notice).
 //!    Textures are piecewise constant, so this is exact away from features thinner than a
-//!    pixel; they are kept at least a few millimetres wide.
+//!    pixel; they are kept at least a few millimetres wide. The corners of an 8x8 block
+//!    proven to show one surface and one albedo (four corner rays, nothing nearer in its
+//!    frustum, no edge of texture, target or distractor in its footprint) are filled
+//!    without their rays: the image is bit for bit the one of a ray per corner.
 //! 3. **Light and sensor** ([`sensor`]): smooth illumination over the world (uneven light),
 //!    gain and offset, vignetting, Gaussian PSF, Gaussian plus signal-dependent noise,
 //!    rounding to 8 bits. Deterministic for a seed and a frame index.

@@ -1,4 +1,12 @@
 //! Ray casting with adaptive supersampling: the scene's radiance before the sensor.
+//!
+//! ```text
+//!  frame  --> Scene: every surface as affine functions of the pixel (u, v)
+//!  tile   --> the surfaces its frustum meets, nearest first (clipped polygons)
+//!  block  --> what it sees (Scene::pin): the sky, one surface and one albedo (its corners
+//!             filled without rays), one surface (rays cast at it alone), or more
+//!  pixel  --> four corners agree: uniform; else n-rooks samples (Rooks)
+//! ```
 
 use super::RenderParams;
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
@@ -128,34 +136,46 @@ impl<'a> Scene<'a> {
 
     /// The surfaces that can be seen through the pixel rectangle `[u0, u1] x [v0, v1]`,
     /// nearest first: each surface is clipped against the rectangle's frustum and the near
-    /// plane (`u >= u0` is `(A X)_1 - u0 X_3 >= 0`, linear in the camera point `X`).
+    /// plane.
     fn candidates(&self, u0: f64, u1: f64, v0: f64, v1: f64, out: &mut Vec<Candidate>) {
         out.clear();
+        let planes = self.frustum(u0, u1, v0, v1);
+        for index in 0..self.prepared.len() {
+            if let Some(min_depth) = self.min_depth_in(index, &planes) {
+                out.push(Candidate { index, min_depth });
+            }
+        }
+        out.sort_by(|x, y| x.min_depth.total_cmp(&y.min_depth));
+    }
+
+    /// The half-spaces `h . X >= c` of the frustum through the pixel rectangle
+    /// `[u0, u1] x [v0, v1]`, beyond the near plane (`u >= u0` is `(A X)_1 - u0 X_3 >= 0`,
+    /// linear in the camera point `X`).
+    fn frustum(&self, u0: f64, u1: f64, v0: f64, v1: f64) -> [(Vec3, f64); 5] {
         let (r0, r1, r2) = (
             self.a.row(0).transpose(),
             self.a.row(1).transpose(),
             self.a.row(2).transpose(),
         );
-        let planes = [
+        [
             (Vec3::z(), NEAR),
             (r0 - r2 * u0, 0.0),
             (r2 * u1 - r0, 0.0),
             (r1 - r2 * v0, 0.0),
             (r2 * v1 - r1, 0.0),
-        ];
-        for (index, p) in self.prepared.iter().enumerate() {
-            let mut poly = Polygon::from_quad(&p.corners_in_camera);
-            for (h, c) in &planes {
-                poly = poly.clip(h, *c);
-                if poly.len == 0 {
-                    break;
-                }
-            }
-            if let Some(min_depth) = poly.vertices[..poly.len].iter().map(|x| x[2]).min_by(f64::total_cmp) {
-                out.push(Candidate { index, min_depth });
+        ]
+    }
+
+    /// The smallest depth of surface `index` inside a frustum (`None`: not in it).
+    fn min_depth_in(&self, index: usize, planes: &[(Vec3, f64); 5]) -> Option<f64> {
+        let mut poly = Polygon::from_quad(&self.prepared[index].corners_in_camera);
+        for (h, c) in planes {
+            poly = poly.clip(h, *c);
+            if poly.len == 0 {
+                return None;
             }
         }
-        out.sort_by(|x, y| x.min_depth.total_cmp(&y.min_depth));
+        poly.vertices[..poly.len].iter().map(|x| x[2]).min_by(f64::total_cmp)
     }
 
     /// The sample seen through pixel coordinates `(u, v)` (one ray; for oracles, not speed).
@@ -174,6 +194,22 @@ impl<'a> Scene<'a> {
     /// Cast the ray through pixel coordinates `(u, v)` against the given candidates.
     #[inline]
     fn sample_among(&self, u: f64, v: f64, candidates: &[Candidate]) -> Sample {
+        match self.hit_among(u, v, candidates) {
+            Some(hit) => Sample {
+                albedo: self.prepared[hit.index].surface.albedo(hit.local[0], hit.local[1]),
+                depth: hit.depth,
+            },
+            None => Sample {
+                albedo: self.sky,
+                depth: f64::INFINITY,
+            },
+        }
+    }
+
+    /// The nearest surface the ray through `(u, v)` meets among `candidates`: which one,
+    /// where on it and at what depth (`None`: the sky).
+    #[inline]
+    fn hit_among(&self, u: f64, v: f64, candidates: &[Candidate]) -> Option<Hit> {
         let q = Vec3::new(u, v, 1.0);
         let mut best_t = f64::INFINITY;
         let mut best: Option<(usize, f64, f64)> = None;
@@ -198,18 +234,117 @@ impl<'a> Scene<'a> {
                 best = Some((c.index, s1, s2));
             }
         }
-        match best {
-            Some((idx, s1, s2)) => Sample {
-                albedo: self.prepared[idx].surface.albedo(s1, s2),
-                depth: best_t,
-            },
-            None => Sample {
-                albedo: self.sky,
-                depth: f64::INFINITY,
-            },
+        best.map(|(index, s1, s2)| Hit {
+            index,
+            local: [s1, s2],
+            depth: best_t,
+        })
+    }
+
+    /// The depth of surface `s`'s plane along the ray through `(u, v)` (the arithmetic of
+    /// [`Scene::hit_among`], so the same bits).
+    #[inline]
+    fn depth_on(&self, s: usize, u: f64, v: f64) -> f64 {
+        let p = &self.prepared[s];
+        p.num / p.den.dot(&Vec3::new(u, v, 1.0))
+    }
+
+    /// The albedo at the point of surface `s` seen through `(u, v)`, for a ray known to
+    /// meet `s` first (the arithmetic of [`Scene::hit_among`], so the same bits).
+    #[inline]
+    fn albedo_on(&self, s: usize, u: f64, v: f64) -> Albedo {
+        let p = &self.prepared[s];
+        let q = Vec3::new(u, v, 1.0);
+        let t = p.num / p.den.dot(&q);
+        let s1 = p.off[0] + t * p.dir[0].dot(&q);
+        let s2 = p.off[1] + t * p.dir[1].dot(&q);
+        p.surface.albedo(s1, s2)
+    }
+
+    /// What is seen through the whole pixel rectangle `[u0, u1] x [v0, v1]`, as far as
+    /// it can be shown cheaply.
+    ///
+    /// One surface `S` is seen through the whole rectangle when the rays through its four
+    /// corners all meet `S` (inside its border by [`PINNED_MARGIN_M`]) and every other
+    /// candidate inside the rectangle's frustum lies deeper than the deepest of those hits:
+    /// the footprint on `S`'s plane is the convex quadrilateral of the four hits, inside
+    /// `S`'s convex rectangle, and depth is affine on a plane, so extreme at the footprint's
+    /// vertices. Every ray of the rectangle then sees what [`Scene::hit_among`] finds: `S`,
+    /// at the same depth. `S` shows one albedo there if no edge reaches into the footprint's
+    /// bounding box ([`Surface::uniform_over`]).
+    fn pin(&self, (u0, u1, v0, v1): (f64, f64, f64, f64), candidates: &[Candidate]) -> Pin {
+        if candidates.is_empty() {
+            return Pin::Sky;
+        }
+        let corners = [(u0, v0), (u1, v0), (u0, v1), (u1, v1)];
+        let mut hits = [None; 4];
+        for (hit, &(u, v)) in hits.iter_mut().zip(&corners) {
+            *hit = self.hit_among(u, v, candidates);
+        }
+        let [Some(a), Some(b), Some(c), Some(d)] = hits else {
+            return Pin::Mixed;
+        };
+        let s = a.index;
+        if [b, c, d].iter().any(|h| h.index != s) {
+            return Pin::Mixed;
+        }
+        let surface = self.prepared[s].surface;
+        let inside = |h: &Hit| (0..2).all(|k| h.local[k].abs() <= surface.half[k] - PINNED_MARGIN_M);
+        if ![a, b, c, d].iter().all(inside) {
+            return Pin::Mixed;
+        }
+        let deepest = a.depth.max(b.depth).max(c.depth).max(d.depth);
+        let planes = self.frustum(u0, u1, v0, v1);
+        let in_front = |k: &Candidate| {
+            k.index != s && k.min_depth <= deepest && self.min_depth_in(k.index, &planes).is_some_and(|m| m <= deepest)
+        };
+        if candidates.iter().any(in_front) {
+            return Pin::Mixed;
+        }
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for h in [a, b, c, d] {
+            for k in 0..2 {
+                lo[k] = lo[k].min(h.local[k]);
+                hi[k] = hi[k].max(h.local[k]);
+            }
+        }
+        match surface.uniform_over(lo, hi) {
+            Some(albedo) => Pin::Uniform(s, albedo),
+            None => Pin::On(s),
         }
     }
 }
+
+/// What a block of pixels is shown to see ([`Scene::pin`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Pin {
+    /// Nothing: no surface's frustum meets it.
+    Sky,
+    /// One surface, one albedo.
+    Uniform(usize, Albedo),
+    /// One surface, with edges of its texture or distractors.
+    On(usize),
+    /// Not shown to be one surface.
+    Mixed,
+}
+
+/// Where a ray meets the scene.
+#[derive(Debug, Clone, Copy)]
+struct Hit {
+    /// The surface (index into the scene's surfaces).
+    index: usize,
+    /// Local coordinates on it.
+    local: [f64; 2],
+    /// Depth along the optical axis.
+    depth: f64,
+}
+
+/// How far inside its surface's border a pinned block's corner hits must be, metres (so
+/// that rounding cannot put a ray of the block just outside the surface).
+const PINNED_MARGIN_M: f64 = 1e-9;
+/// Block size in pixels: what a block sees is proven once for all its pixels
+/// ([`Scene::pin`]).
+const BLOCK: usize = 8;
 
 /// Tile size in pixels: each tile gets its own candidate list.
 const TILE: usize = 16;
@@ -222,18 +357,46 @@ const PIXEL_SALT: u64 = 0x05ee_d0fa_11a5;
 /// Scene radiance before the sensor: per pixel, mean albedo over the pixel times the
 /// illumination, in `[0, 1]`-ish units (row-major, `width * height`).
 pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, params: &RenderParams) -> Vec<f32> {
+    radiance_with(world, camera, camera_from_world, params, Corners::ProveBlocks).0
+}
+
+/// How the corner lattice is filled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Corners {
+    /// Blocks proven to show one albedo are filled without rays, and rays of blocks
+    /// proven to show one surface are cast at it alone ([`Scene::pin`]).
+    ProveBlocks,
+    /// One ray per corner (the reference the proofs must reproduce bit for bit).
+    #[cfg_attr(not(test), allow(dead_code))]
+    RayEach,
+}
+
+/// [`radiance`], with how the corners are filled, and how many blocks were proven uniform.
+fn radiance_with(
+    world: &World,
+    camera: &TrueCamera,
+    camera_from_world: &Pose,
+    params: &RenderParams,
+    corners: Corners,
+) -> (Vec<f32>, usize) {
     let scene = Scene::new(world, camera, camera_from_world);
     let light = LightField::new(params);
     let rooks = Rooks::new(params.samples_per_pixel);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut out = vec![0f32; w * h];
-    out.par_chunks_mut(w * TILE).enumerate().for_each(|(band, rows)| {
-        let mut band = Band::new(&scene, &light, &rooks, band * TILE, w, rows.len() / w);
-        for c0 in (0..w).step_by(TILE) {
-            band.tile(c0, rows);
-        }
-    });
-    out
+    let proven = out
+        .par_chunks_mut(w * TILE)
+        .enumerate()
+        .map(|(band, rows)| {
+            let mut band = Band::new(&scene, &light, &rooks, band * TILE, w, rows.len() / w);
+            band.prove_blocks = corners == Corners::ProveBlocks;
+            for c0 in (0..w).step_by(TILE) {
+                band.tile(c0, rows);
+            }
+            band.proven
+        })
+        .sum();
+    (out, proven)
 }
 
 /// The anti-aliasing pattern of an edge pixel: `N = n^2` samples, one in each of `N`
@@ -259,8 +422,9 @@ impl Rooks {
         Rooks { n, stride }
     }
 
-    /// The mean albedo over pixel `(c, r)`, from `N` samples among `candidates`.
-    fn mean_albedo(&self, scene: &Scene, candidates: &[Candidate], c: usize, r: usize) -> Albedo {
+    /// The mean over pixel `(c, r)` of `albedo`, from `N` samples.
+    #[inline]
+    fn mean_albedo(&self, c: usize, r: usize, albedo: impl Fn(f64, f64) -> Albedo) -> Albedo {
         let nn = self.n * self.n;
         let hash = splitmix64(((r as u64) << 32) ^ c as u64 ^ PIXEL_SALT);
         let offset = (hash % nn as u64) as usize;
@@ -272,7 +436,7 @@ impl Rooks {
             let row = (k * self.stride + offset) % nn;
             let u = c as f64 - 0.5 + (k as f64 + jx) / nn as f64;
             let v = r as f64 - 0.5 + (row as f64 + jy) / nn as f64;
-            sum += scene.sample_among(u, v, candidates).albedo;
+            sum += albedo(u, v);
         }
         sum / nn as f32
     }
@@ -298,6 +462,10 @@ struct Band<'a> {
     /// on a tile boundary lies in both tiles' (closed) frusta, so either tile's candidate
     /// list is right for it.
     corners: Vec<(Albedo, f32)>,
+    /// Whether blocks are proven uniform before their corners' rays are cast.
+    prove_blocks: bool,
+    /// How many blocks were.
+    proven: usize,
 }
 
 impl<'a> Band<'a> {
@@ -311,6 +479,8 @@ impl<'a> Band<'a> {
             w,
             candidates: Vec::with_capacity(scene.prepared.len()),
             corners: vec![(0.0, 1.0); (th + 1) * (w + 1)],
+            prove_blocks: true,
+            proven: 0,
         }
     }
 
@@ -325,39 +495,79 @@ impl<'a> Band<'a> {
             (r0 + th) as f64 - 0.5,
             &mut self.candidates,
         );
-        self.sample_corners(c0, tw);
+        for y0 in (0..th).step_by(BLOCK) {
+            for x0 in (c0..c0 + tw).step_by(BLOCK) {
+                let (x1, y1) = ((x0 + BLOCK).min(c0 + tw), (y0 + BLOCK).min(th));
+                let pin = self.block_corners(x0, x1, y0, y1);
+                self.shade_block(x0, x1, y0, y1, pin, rows);
+            }
+        }
+    }
+
+    /// Shade the pixels of the block of columns `x0..x1` and band rows `y0..y1` from the
+    /// corner lattice: a pixel whose four corners agree is uniform, any other gets the
+    /// [`Rooks`] samples, cast at the block's one surface when it has one.
+    fn shade_block(&self, x0: usize, x1: usize, y0: usize, y1: usize, pin: Pin, rows: &mut [f32]) {
         let stride = self.w + 1;
-        for j in 0..th {
-            for c in c0..c0 + tw {
+        let corners = &self.corners;
+        for j in y0..y1 {
+            for c in x0..x1 {
                 let k = j * stride + c;
-                let corners = &self.corners;
                 let (a, b, cc, d) = (corners[k], corners[k + 1], corners[k + stride], corners[k + stride + 1]);
                 let illum = (a.1 + b.1 + cc.1 + d.1) * 0.25;
-                let r = r0 + j;
-                let albedo = if self.rooks.n <= 1 {
-                    self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo
-                } else if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 {
-                    a.0
-                } else {
-                    self.rooks.mean_albedo(self.scene, &self.candidates, c, r)
+                let r = self.r0 + j;
+                let albedo = match pin {
+                    Pin::Sky => self.scene.sky,
+                    Pin::Uniform(_, albedo) => albedo,
+                    _ if self.rooks.n <= 1 => self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo,
+                    _ if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 => a.0,
+                    Pin::On(s) => self.rooks.mean_albedo(c, r, |u, v| self.scene.albedo_on(s, u, v)),
+                    Pin::Mixed => self
+                        .rooks
+                        .mean_albedo(c, r, |u, v| self.scene.sample_among(u, v, &self.candidates).albedo),
                 };
                 rows[j * self.w + c] = albedo * illum;
             }
         }
     }
 
-    /// Sample the corners of the tile of `tw` columns from `c0` (its left column of
-    /// corners is the previous tile's right one, but for the first tile).
-    fn sample_corners(&mut self, c0: usize, tw: usize) {
+    /// Fill the corners of the block of columns `x0..x1` and band rows `y0..y1` (corners
+    /// `x0..=x1`, `y0..=y1`, less those its left and upper neighbours filled), and say what
+    /// the block sees ([`Scene::pin`]): a uniform block's corners are its one albedo at its
+    /// surface's depth, a pinned one's are cast at its surface alone, any other's are one
+    /// ray each among the tile's candidates. Either way each corner holds what its own ray
+    /// gives.
+    fn block_corners(&mut self, x0: usize, x1: usize, y0: usize, y1: usize) -> Pin {
         let stride = self.w + 1;
-        let first = if c0 == 0 { 0 } else { c0 + 1 };
-        for j in 0..=self.th {
-            for i in first..=c0 + tw {
-                let (u, v) = (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
-                let s = self.scene.sample_among(u, v, &self.candidates);
-                self.corners[j * stride + i] = (s.albedo, self.light.at(self.scene, u, v, s.depth));
+        let first_i = if x0 == 0 { 0 } else { x0 + 1 };
+        let first_j = if y0 == 0 { 0 } else { y0 + 1 };
+        let corner = |i: usize, j: usize| (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
+        let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
+        let pin = if self.prove_blocks {
+            self.scene.pin((u0, u1, v0, v1), &self.candidates)
+        } else {
+            Pin::Mixed
+        };
+        self.proven += matches!(pin, Pin::Sky | Pin::Uniform(..)) as usize;
+        // Without uneven light the illumination does not depend on depth.
+        let lit = self.light.amplitude != 0.0;
+        for j in first_j..=y1 {
+            for i in first_i..=x1 {
+                let (u, v) = corner(i, j);
+                let (albedo, depth) = match pin {
+                    Pin::Sky => (self.scene.sky, f64::INFINITY),
+                    Pin::Uniform(_, albedo) if !lit => (albedo, f64::INFINITY),
+                    Pin::Uniform(s, albedo) => (albedo, self.scene.depth_on(s, u, v)),
+                    Pin::On(s) => (self.scene.albedo_on(s, u, v), self.scene.depth_on(s, u, v)),
+                    Pin::Mixed => {
+                        let sample = self.scene.sample_among(u, v, &self.candidates);
+                        (sample.albedo, sample.depth)
+                    }
+                };
+                self.corners[j * stride + i] = (albedo, self.light.at(self.scene, u, v, depth));
             }
         }
+        pin
     }
 }
 
@@ -414,5 +624,51 @@ fn gcd(a: usize, b: usize) -> usize {
         a
     } else {
         gcd(b, a % b)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Scenario;
+    use crate::world::Layout;
+
+    /// The block proofs change no bit of the radiance: every frame equals the one cast
+    /// with a ray per pixel corner, over three layouts (dense clutter, uneven light), the
+    /// four built-in target designs' scenarios, the desired and the initial view; and the
+    /// proofs did fill most blocks (so the comparison covers them).
+    #[test]
+    fn proven_blocks_give_the_ray_per_corner_image_bit_for_bit() {
+        let (mut proven, mut blocks) = (0, 0);
+        for name in ["default", "marker", "zoom", "rot180-z"] {
+            for layout in [Layout::Alcove, Layout::Floor, Layout::Wall] {
+                let mut scenario = Scenario::load(name).expect("built-in");
+                scenario.world.layout = layout;
+                scenario.render.uneven_light = 0.3;
+                scenario.render.clutter = 0.5;
+                // Half the size: half the focal lengths and the principal point.
+                scenario.camera.width /= 2;
+                scenario.camera.height /= 2;
+                scenario.camera.a = scenario.camera.a.map(|x| x / 2.0);
+                let world = scenario.world().expect("world");
+                let camera = scenario.true_camera();
+                let params = scenario.render_params();
+                let start = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
+                for pose in [world.desired_from_world, start] {
+                    let (fast, n) = radiance_with(&world, &camera, &pose, &params, Corners::ProveBlocks);
+                    let (reference, none) = radiance_with(&world, &camera, &pose, &params, Corners::RayEach);
+                    assert_eq!(none, 0);
+                    let differ = fast
+                        .iter()
+                        .zip(&reference)
+                        .filter(|(a, b)| a.to_bits() != b.to_bits())
+                        .count();
+                    assert_eq!(differ, 0, "{name} {layout:?}: {differ} pixels differ");
+                    proven += n;
+                    blocks += (camera.width as usize).div_ceil(BLOCK) * (camera.height as usize).div_ceil(BLOCK);
+                }
+            }
+        }
+        assert!(proven * 3 > blocks, "{proven} of {blocks} blocks proven uniform");
     }
 }
