@@ -19,6 +19,7 @@
 //!    gain and offset, vignetting, Gaussian PSF, Gaussian plus signal-dependent noise,
 //!    rounding to 8 bits. Deterministic for a seed and a frame index.
 
+mod light;
 pub mod raster;
 pub mod sensor;
 

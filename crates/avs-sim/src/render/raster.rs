@@ -8,6 +8,7 @@
 //!  pixel  --> four corners agree: uniform; else n-rooks samples (Rooks)
 //! ```
 
+use super::light::LightField;
 use super::RenderParams;
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
 use crate::world::{Albedo, Surface, World};
@@ -48,10 +49,10 @@ struct Candidate {
 pub struct Scene<'a> {
     prepared: Vec<Prepared<'a>>,
     /// Rays in world coordinates: `d = M [u, v, 1]`.
-    m: nalgebra::Matrix3<f64>,
+    pub(super) m: nalgebra::Matrix3<f64>,
     /// The true `A`, to clip surfaces against tile frusta.
     a: nalgebra::Matrix3<f64>,
-    origin: Vec3,
+    pub(super) origin: Vec3,
     sky: Albedo,
 }
 
@@ -380,7 +381,7 @@ fn radiance_with(
     corners: Corners,
 ) -> (Vec<f32>, usize) {
     let scene = Scene::new(world, camera, camera_from_world);
-    let light = LightField::new(params);
+    let light = LightField::new(params, &scene.m, &scene.origin);
     let rooks = Rooks::new(params.samples_per_pixel);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut out = vec![0f32; w * h];
@@ -564,58 +565,10 @@ impl<'a> Band<'a> {
                         (sample.albedo, sample.depth)
                     }
                 };
-                self.corners[j * stride + i] = (albedo, self.light.at(self.scene, u, v, depth));
+                self.corners[j * stride + i] = (albedo, self.light.at(u, v, depth));
             }
         }
         pin
-    }
-}
-
-/// Mixed into the render seed for the light field's waves.
-const LIGHT_SALT: u64 = 0x11647;
-/// Wavelengths of the light field's waves, metres: drawn in this range.
-const LIGHT_WAVELENGTH_M: std::ops::Range<f64> = 0.8..1.6;
-/// Phases of the waves, radians: drawn in `[0, this)` (about `2 pi`).
-const LIGHT_PHASE_MAX: f64 = 6.3;
-/// Weights of the two waves.
-const LIGHT_WAVE_WEIGHTS: [f64; 2] = [0.6, 0.4];
-/// The dimmest the light field makes a point (relative illumination).
-const MIN_ILLUMINATION: f64 = 0.05;
-
-/// A smooth illumination field over the world: `1 + a (0.6 cos(k1.x + p1) + 0.4 cos(k2.x + p2))`,
-/// wavelengths of about a metre; the sky is unlit by it.
-struct LightField {
-    amplitude: f64,
-    waves: [(Vec3, f64, f64); 2],
-}
-
-impl LightField {
-    fn new(params: &RenderParams) -> Self {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ LIGHT_SALT);
-        let mut wave = |weight: f64| {
-            let dir = Vec3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-1.0..1.0),
-            );
-            let k = dir.normalize() * (2.0 * std::f64::consts::PI / rng.gen_range(LIGHT_WAVELENGTH_M));
-            (k, rng.gen_range(0.0..LIGHT_PHASE_MAX), weight)
-        };
-        Self {
-            amplitude: params.uneven_light,
-            waves: [wave(LIGHT_WAVE_WEIGHTS[0]), wave(LIGHT_WAVE_WEIGHTS[1])],
-        }
-    }
-
-    /// Illumination at the world point seen at depth `depth` through pixel `(u, v)`.
-    fn at(&self, scene: &Scene, u: f64, v: f64, depth: f64) -> f32 {
-        if self.amplitude == 0.0 || !depth.is_finite() {
-            return 1.0;
-        }
-        let x = scene.origin + scene.m * Vec3::new(u, v, 1.0) * depth;
-        let f: f64 = self.waves.iter().map(|(k, p, wt)| wt * (k.dot(&x) + p).cos()).sum();
-        (1.0 + self.amplitude * f).max(MIN_ILLUMINATION) as f32
     }
 }
 

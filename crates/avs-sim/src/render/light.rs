@@ -1,0 +1,145 @@
+//! The scene's light: a smooth illumination field over the world (uneven light).
+//!
+//! It is evaluated at every pixel corner under uneven light, so it is cut to a dot product
+//! per wave and a cosine from a table ([`cos`]: within a few ulp of libm's, which the
+//! `f32` illumination cannot tell apart).
+
+use super::RenderParams;
+use avs_core::geometry::Vec3;
+
+/// Mixed into the render seed for the light field's waves.
+const LIGHT_SALT: u64 = 0x11647;
+/// Wavelengths of the light field's waves, metres: drawn in this range.
+const LIGHT_WAVELENGTH_M: std::ops::Range<f64> = 0.8..1.6;
+/// Phases of the waves, radians: drawn in `[0, this)` (about `2 pi`).
+const LIGHT_PHASE_MAX: f64 = 6.3;
+/// Weights of the two waves.
+const LIGHT_WAVE_WEIGHTS: [f64; 2] = [0.6, 0.4];
+/// The dimmest the light field makes a point (relative illumination).
+const MIN_ILLUMINATION: f64 = 0.05;
+
+/// A smooth illumination field over the world: `1 + a (0.6 cos(k1.x + p1) + 0.4 cos(k2.x + p2))`,
+/// wavelengths of about a metre; the sky is unlit by it.
+///
+/// For one frame the point seen at depth `t` through pixel `(u, v)` is
+/// `x = o + t M [u, v, 1]`, so each wave's phase is `k.o + p + t (M^T k).[u, v, 1]`: two
+/// numbers per wave and frame, and a dot product per corner.
+pub(super) struct LightField {
+    /// Amplitude of the waves (`0`: even light).
+    pub(super) amplitude: f64,
+    /// Per wave: `k.o + p`, `M^T k` and the weight.
+    waves: [(f64, Vec3, f64); 2],
+}
+
+impl LightField {
+    /// The field of a render's seed, seen from a camera whose rays are `o + t M [u, v, 1]`.
+    pub(super) fn new(params: &RenderParams, m: &nalgebra::Matrix3<f64>, origin: &Vec3) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(params.seed ^ LIGHT_SALT);
+        let mut wave = |weight: f64| {
+            let dir = Vec3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-1.0..1.0),
+            );
+            let k = dir.normalize() * (2.0 * std::f64::consts::PI / rng.gen_range(LIGHT_WAVELENGTH_M));
+            let phase = rng.gen_range(0.0..LIGHT_PHASE_MAX);
+            (k.dot(origin) + phase, m.transpose() * k, weight)
+        };
+        Self {
+            amplitude: params.uneven_light,
+            waves: [wave(LIGHT_WAVE_WEIGHTS[0]), wave(LIGHT_WAVE_WEIGHTS[1])],
+        }
+    }
+
+    /// Illumination at the world point seen at depth `depth` through pixel `(u, v)`.
+    #[inline]
+    pub(super) fn at(&self, u: f64, v: f64, depth: f64) -> f32 {
+        if self.amplitude == 0.0 || !depth.is_finite() {
+            return 1.0;
+        }
+        let q = Vec3::new(u, v, 1.0);
+        let [(a1, b1, w1), (a2, b2, w2)] = &self.waves;
+        let f = w1 * cos(a1 + depth * b1.dot(&q)) + w2 * cos(a2 + depth * b2.dot(&q));
+        (1.0 + self.amplitude * f).max(MIN_ILLUMINATION) as f32
+    }
+}
+
+/// Entries of the table of `cos` and `sin` over a turn: a power of two.
+const TABLE_SIZE: usize = 256;
+/// `2 pi / TABLE_SIZE` in three parts (Cody and Waite; fdlibm's `pi/2` split over 64): the
+/// first has 20 trailing zero bits, so `k STEP_1` is exact for the `k` of room-scale
+/// arguments.
+const STEP_1: f64 = 1.570_796_326_734_125_6 / 64.0;
+const STEP_2: f64 = 6.077_100_506_303_966e-11 / 64.0;
+const STEP_3: f64 = 2.022_266_248_795_950_6e-21 / 64.0;
+/// Most table steps an argument may be from zero for the reduction to be exact; beyond
+/// it, libm's `cos`.
+const MAX_STEPS: f64 = (1u64 << 20) as f64;
+
+/// `cos` and `sin` of `j 2 pi / TABLE_SIZE`, `j < TABLE_SIZE`, from libm.
+fn table() -> &'static [(f64, f64); TABLE_SIZE] {
+    static TABLE: std::sync::OnceLock<[(f64, f64); TABLE_SIZE]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        std::array::from_fn(|j| {
+            let a = j as f64 * (2.0 * std::f64::consts::PI / TABLE_SIZE as f64);
+            (a.cos(), a.sin())
+        })
+    })
+}
+
+/// `cos x` without a libm call: `x = j 2 pi / N + r` with `|r| <= pi / N`, then
+/// `cos x = cos(a_j) cos r - sin(a_j) sin r`, the table's values times short series of
+/// `r` (first dropped terms below `1e-20`). Within a few ulp of libm's.
+#[inline]
+pub(crate) fn cos(x: f64) -> f64 {
+    let steps = x * (TABLE_SIZE as f64 / (2.0 * std::f64::consts::PI));
+    if !(steps.abs() < MAX_STEPS) {
+        return x.cos();
+    }
+    // Round half away from zero without libm.
+    let k = (steps + 0.5f64.copysign(steps)) as i64;
+    let kf = k as f64;
+    let r = ((x - kf * STEP_1) - kf * STEP_2) - kf * STEP_3;
+    let z = r * r;
+    let cos_r = 1.0 - z * (0.5 - z * (1.0 / 24.0 - z * (1.0 / 720.0)));
+    let sin_r = r * (1.0 - z * (1.0 / 6.0 - z * (1.0 / 120.0)));
+    let (c, s) = table()[(k & (TABLE_SIZE as i64 - 1)) as usize];
+    c * cos_r - s * sin_r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// How far from libm's `cos` ours may be.
+    const COS_TOLERANCE: f64 = 1e-15;
+
+    /// Over the arguments the light field makes (a few hundred radians at most) and far
+    /// beyond, within 1e-15 of libm's cosine (a few ulp; the illumination is an `f32`,
+    /// whose ulp is 6e-8).
+    #[test]
+    fn cos_is_libm_s_to_a_few_ulp() {
+        let mut worst: f64 = 0.0;
+        for i in 0..2_000_000 {
+            let x = -1000.0 + 2000.0 * (i as f64 + 0.37) / 2e6;
+            worst = worst.max((cos(x) - x.cos()).abs());
+        }
+        for x in [
+            0.0,
+            1e-300,
+            std::f64::consts::FRAC_PI_4,
+            1e7,
+            -3e9,
+            f64::INFINITY,
+            f64::NAN,
+        ] {
+            let (ours, libm) = (cos(x), x.cos());
+            assert!(
+                ours == libm || (ours - libm).abs() <= COS_TOLERANCE || (ours.is_nan() && libm.is_nan()),
+                "{x}"
+            );
+        }
+        assert!(worst <= COS_TOLERANCE, "worst error {worst:e}");
+    }
+}
