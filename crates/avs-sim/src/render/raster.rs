@@ -420,7 +420,8 @@ impl Rooks {
         while gcd(stride, nn) != 1 {
             stride += 1;
         }
-        Rooks { n, stride }
+        // Rows are taken modulo `nn`: a stride below it steps them with one comparison.
+        Rooks { n, stride: stride % nn }
     }
 
     /// The mean over pixel `(c, r)` of `albedo`, from `N` samples.
@@ -428,16 +429,23 @@ impl Rooks {
     fn mean_albedo(&self, c: usize, r: usize, albedo: impl Fn(f64, f64) -> Albedo) -> Albedo {
         let nn = self.n * self.n;
         let hash = splitmix64(((r as u64) << 32) ^ c as u64 ^ PIXEL_SALT);
-        let offset = (hash % nn as u64) as usize;
+        // Row `k` is `(k stride + offset) mod nn`, stepped.
+        let mut row = (hash % nn as u64) as usize;
+        // `x / nn` is `x (1 / nn)` exactly when `nn` is a power of two (16 by default).
+        let (nnf, exact_inverse) = (nn as f64, nn.is_power_of_two());
+        let fraction = |x: f64| if exact_inverse { x * (1.0 / nnf) } else { x / nnf };
         let mut sum = 0.0f32;
         for k in 0..nn {
             // Two 16-bit uniform jitters in [0, 1) from one hash.
             let h = splitmix64(hash ^ (k as u64).wrapping_mul(GOLDEN_GAMMA));
             let (jx, jy) = ((h & 0xffff) as f64 / 65536.0, ((h >> 16) & 0xffff) as f64 / 65536.0);
-            let row = (k * self.stride + offset) % nn;
-            let u = c as f64 - 0.5 + (k as f64 + jx) / nn as f64;
-            let v = r as f64 - 0.5 + (row as f64 + jy) / nn as f64;
+            let u = c as f64 - 0.5 + fraction(k as f64 + jx);
+            let v = r as f64 - 0.5 + fraction(row as f64 + jy);
             sum += albedo(u, v);
+            row += self.stride;
+            if row >= nn {
+                row -= nn;
+            }
         }
         sum / nn as f32
     }
