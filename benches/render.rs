@@ -24,6 +24,16 @@ fn bench_render(c: &mut Criterion) {
             });
         }
     }
+    // A study's frame: uneven light and vignetting (the study draws them per trial).
+    let camera = scenario.true_camera();
+    let study_light = avs_sim::RenderParams {
+        uneven_light: 0.2,
+        vignetting: 0.15,
+        ..params
+    };
+    group.bench_function("640x480/initial/uneven-light", |b| {
+        b.iter(|| render(&world, &camera, &start, &study_light, 0))
+    });
     group.finish();
     // Stage split at 640x480, initial pose.
     let camera = scenario.true_camera();
