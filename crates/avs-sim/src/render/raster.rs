@@ -389,8 +389,7 @@ fn radiance_with(
         .par_chunks_mut(w * TILE)
         .enumerate()
         .map(|(band, rows)| {
-            let mut band = Band::new(&scene, &light, &rooks, band * TILE, w, rows.len() / w);
-            band.prove_blocks = corners == Corners::ProveBlocks;
+            let mut band = Band::new(&scene, &light, &rooks, (band * TILE, rows.len() / w), w, corners);
             for c0 in (0..w).step_by(TILE) {
                 band.tile(c0, rows);
             }
@@ -471,14 +470,22 @@ struct Band<'a> {
     /// on a tile boundary lies in both tiles' (closed) frusta, so either tile's candidate
     /// list is right for it.
     corners: Vec<(Albedo, f32)>,
-    /// Whether blocks are proven uniform before their corners' rays are cast.
-    prove_blocks: bool,
+    /// How the corner lattice is filled.
+    corner_mode: Corners,
     /// How many blocks were.
     proven: usize,
 }
 
 impl<'a> Band<'a> {
-    fn new(scene: &'a Scene<'a>, light: &'a LightField, rooks: &'a Rooks, r0: usize, w: usize, th: usize) -> Self {
+    /// The band of rows `r0..r0 + th` of an image `w` wide.
+    fn new(
+        scene: &'a Scene<'a>,
+        light: &'a LightField,
+        rooks: &'a Rooks,
+        (r0, th): (usize, usize),
+        w: usize,
+        corner_mode: Corners,
+    ) -> Self {
         Band {
             scene,
             light,
@@ -488,7 +495,7 @@ impl<'a> Band<'a> {
             w,
             candidates: Vec::with_capacity(scene.prepared.len()),
             corners: vec![(0.0, 1.0); (th + 1) * (w + 1)],
-            prove_blocks: true,
+            corner_mode,
             proven: 0,
         }
     }
@@ -552,7 +559,7 @@ impl<'a> Band<'a> {
         let first_j = if y0 == 0 { 0 } else { y0 + 1 };
         let corner = |i: usize, j: usize| (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
         let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
-        let pin = if self.prove_blocks {
+        let pin = if self.corner_mode == Corners::ProveBlocks {
             self.scene.pin((u0, u1, v0, v1), &self.candidates)
         } else {
             Pin::Mixed

@@ -163,18 +163,23 @@ impl Blob {
 }
 
 impl Clutter {
+    /// Cell `(ci, cj)`'s entry in the table: `None` off the surface (an oracle's probe).
+    #[inline]
+    fn tabulated(&self, ci: f64, cj: f64) -> Option<&Option<Blob>> {
+        let (i, j) = (ci as i64 - self.first[0], cj as i64 - self.first[1]);
+        let in_table = (0..self.cells[0] as i64).contains(&i) && (0..self.cells[1] as i64).contains(&j);
+        in_table.then(|| &self.blobs[j as usize * self.cells[0] + i as usize])
+    }
+
     /// The blob covering local point `(s1, s2)`, if any: its gray.
     #[inline]
     pub(crate) fn blob_at(&self, s1: f64, s2: f64) -> Option<Albedo> {
         let (ci, cj) = (fast_floor(s1 / self.spec.cell), fast_floor(s2 / self.spec.cell));
-        let (i, j) = (ci as i64 - self.first[0], cj as i64 - self.first[1]);
-        let in_table = (0..self.cells[0] as i64).contains(&i) && (0..self.cells[1] as i64).contains(&j);
-        if in_table {
-            let blob = self.blobs[j as usize * self.cells[0] + i as usize].as_ref();
-            blob.filter(|b| b.covers(s1, s2)).map(|b| b.gray)
-        } else {
-            // Off the surface (an oracle's probe): drawn on the spot, as the table would.
-            self.spec.blob(ci, cj).filter(|b| b.covers(s1, s2)).map(|b| b.gray)
+        let covered = |b: &Blob| b.covers(s1, s2).then_some(b.gray);
+        match self.tabulated(ci, cj) {
+            Some(blob) => blob.as_ref().and_then(covered),
+            // Off the surface: drawn on the spot, as the table would.
+            None => self.spec.blob(ci, cj).as_ref().and_then(covered),
         }
     }
 }
@@ -195,13 +200,11 @@ impl Clutter {
         }
         (j0..=j1).all(|cj| {
             (i0..=i1).all(|ci| {
-                let (i, j) = (ci - self.first[0], cj - self.first[1]);
-                let in_table = (0..self.cells[0] as i64).contains(&i) && (0..self.cells[1] as i64).contains(&j);
-                let blob = if in_table {
-                    self.blobs[j as usize * self.cells[0] + i as usize]
-                } else {
-                    self.spec.blob(ci as f64, cj as f64)
-                };
+                let (ci, cj) = (ci as f64, cj as f64);
+                let blob = self
+                    .tabulated(ci, cj)
+                    .copied()
+                    .unwrap_or_else(|| self.spec.blob(ci, cj));
                 blob.is_none_or(|b| !super::circle_meets_box(b.center, b.reach2, lo, hi))
             })
         })

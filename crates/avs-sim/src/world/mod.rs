@@ -340,13 +340,21 @@ impl TargetSpec {
                 if x < x0 || x > x1 || y < y0 || y > y1 {
                     return false;
                 }
-                let n = bits.cells;
-                let (cw, ch) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
-                let c = (((x - x0) / cw) as usize).min(n - 1);
-                let r = (((y - y0) / ch) as usize).min(n - 1);
-                bits.black[r * n + c]
+                let (c, r) = self.marker_cell(bits.cells, x, y);
+                bits.black[r * bits.cells + c]
             }
         }
+    }
+
+    /// The marker cell `(column, row)` of plate point `(x, y)` on a grid of `n x n` cells
+    /// over the points' bounding box (clamped to it).
+    fn marker_cell(&self, n: usize, x: f64, y: f64) -> (usize, usize) {
+        let ((x0, y0), (x1, y1)) = self.bounds();
+        let (cw, ch) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
+        (
+            (((x - x0) / cw) as usize).min(n - 1),
+            (((y - y0) / ch) as usize).min(n - 1),
+        )
     }
 
     /// Albedo of the plate at plate coordinates `(x, y)` (world `x`, `y`).

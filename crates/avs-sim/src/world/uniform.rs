@@ -77,15 +77,7 @@ impl TargetSpec {
                 if lo[0] < x0 || hi[0] > x1 || lo[1] < y0 || hi[1] > y1 {
                     return false;
                 }
-                let n = bits.cells;
-                let (cw, ch) = ((x1 - x0) / n as f64, (y1 - y0) / n as f64);
-                let cell = |x: f64, y: f64| {
-                    (
-                        (((x - x0) / cw) as usize).min(n - 1),
-                        (((y - y0) / ch) as usize).min(n - 1),
-                    )
-                };
-                cell(lo[0], lo[1]) == cell(hi[0], hi[1])
+                self.marker_cell(bits.cells, lo[0], lo[1]) == self.marker_cell(bits.cells, hi[0], hi[1])
             }
         }
     }
