@@ -90,7 +90,7 @@ fn table() -> &'static [(f64, f64); TABLE_SIZE] {
 
 /// `cos x` without a libm call: `x = j 2 pi / N + r` with `|r| <= pi / N`, then
 /// `cos x = cos(a_j) cos r - sin(a_j) sin r`, the table's values times short series of
-/// `r` (first dropped terms below `1e-20`). Within a few ulp of libm's.
+/// `r` (its first dropped terms below `1e-17`). Within a few ulp of libm's.
 #[inline]
 pub(crate) fn cos(x: f64) -> f64 {
     let steps = x * (TABLE_SIZE as f64 / (2.0 * std::f64::consts::PI));
