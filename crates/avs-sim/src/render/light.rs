@@ -58,11 +58,132 @@ impl LightField {
         if self.amplitude == 0.0 || !depth.is_finite() {
             return 1.0;
         }
-        let q = Vec3::new(u, v, 1.0);
-        let [(a1, b1, w1), (a2, b2, w2)] = &self.waves;
-        let f = w1 * cos(a1 + depth * b1.dot(&q)) + w2 * cos(a2 + depth * b2.dot(&q));
-        (1.0 + self.amplitude * f).max(MIN_ILLUMINATION) as f32
+        clamp(self.field(u, v, depth))
     }
+
+    /// The smooth field `1 + a f` before the floor at [`MIN_ILLUMINATION`], at a finite
+    /// depth.
+    #[inline]
+    fn field(&self, u: f64, v: f64, depth: f64) -> f64 {
+        self.field_of(self.phases(u, v, depth))
+    }
+
+    /// Each wave's phase at the point seen at depth `depth` through `(u, v)`.
+    #[inline]
+    fn phases(&self, u: f64, v: f64, depth: f64) -> [f64; 2] {
+        let q = Vec3::new(u, v, 1.0);
+        self.waves.map(|(a, b, _)| a + depth * b.dot(&q))
+    }
+
+    /// The field from its waves' phases.
+    #[inline]
+    fn field_of(&self, phases: [f64; 2]) -> f64 {
+        let [(_, _, w1), (_, _, w2)] = self.waves;
+        1.0 + self.amplitude * (w1 * cos(phases[0]) + w2 * cos(phases[1]))
+    }
+
+    /// The illumination over the pixel rectangle `[u0, u1] x [v0, v1]` of one plane, whose
+    /// depth through `(u, v)` is `depth(u, v)`, as a biquadratic patch through the field's
+    /// values at the rectangle's corners, edge midpoints and centre (nine evaluations
+    /// instead of one per pixel corner), when that is shown to be within
+    /// [`PATCH_TOLERANCE`] of the field (`None`: it is not).
+    ///
+    /// In coordinates `x, y in [0, 1]` across the rectangle, interpolation at `0, 1/2, 1`
+    /// misses a function of one variable by at most `max |f'''| / 6 max |x (x - 1/2) (x - 1)|`,
+    /// under `0.0081 max |f'''|`; the tensor product misses by at most the error along `x`
+    /// plus 1.25 (the Lebesgue constant of the three nodes) times the error along `y`. The
+    /// field is `1 + a sum w_k cos(phi_k)` with weights summing to one, so if no wave's
+    /// phase changes by more than `Phi` across the rectangle and depth is nearly constant
+    /// over it (the phase then nearly affine in `x, y`), `|f'''| <= a Phi^3`: the patch is
+    /// kept when `2.25 * 0.0081 a Phi^3` is within the tolerance and depth changes by at
+    /// most [`MAX_PATCH_DEPTH_RATIO`]. The test
+    /// `patches_light_every_pixel_as_its_corners_would_within_tolerance` measures it.
+    pub(super) fn patch(
+        &self,
+        (u0, u1, v0, v1): (f64, f64, f64, f64),
+        depth: impl Fn(f64, f64) -> f64,
+    ) -> Option<Patch> {
+        let (um, vm) = ((u0 + u1) * 0.5, (v0 + v1) * 0.5);
+        let (us, vs) = ([u0, um, u1], [v0, vm, v1]);
+        let mut phases = [[[0.0; 2]; 3]; 3];
+        let (mut near, mut far) = (f64::INFINITY, 0f64);
+        for (row, &v) in phases.iter_mut().zip(&vs) {
+            for (p, &u) in row.iter_mut().zip(&us) {
+                let t = depth(u, v);
+                (near, far) = (near.min(t), far.max(t));
+                *p = self.phases(u, v, t);
+            }
+        }
+        let mut span = 0f64;
+        for wave in 0..2 {
+            let (lo, hi) = phases
+                .iter()
+                .flatten()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p[wave]), hi.max(p[wave]))
+                });
+            span = span.max(hi - lo);
+        }
+        let bound = (1.0 + LEBESGUE) * QUADRATIC_ERROR * self.amplitude * span.powi(3);
+        if !(bound <= PATCH_TOLERANCE && far <= near * MAX_PATCH_DEPTH_RATIO) {
+            return None;
+        }
+        Some(Patch {
+            origin: (u0, v0),
+            scale: (1.0 / (u1 - u0), 1.0 / (v1 - v0)),
+            values: phases.map(|row| row.map(|p| self.field_of(p))),
+        })
+    }
+}
+
+/// `max |x (x - 1/2) (x - 1)| / 6` over `[0, 1]` (0.00802), rounded up: the factor of
+/// `max |f'''|` in the error of quadratic interpolation at `0, 1/2, 1`.
+const QUADRATIC_ERROR: f64 = 0.0081;
+/// The Lebesgue constant of quadratic interpolation at `0, 1/2, 1`: `max sum |l_k(x)|`.
+const LEBESGUE: f64 = 1.25;
+/// Most a patch's far corner may be deeper than its near one (a ratio): the phases are
+/// then affine in the patch's coordinates to a few per cent.
+const MAX_PATCH_DEPTH_RATIO: f64 = 1.05;
+
+/// How far a [`Patch`] may be from the light field (relative illumination: `1e-4` is under
+/// 0.03 gray levels at full scale).
+pub(super) const PATCH_TOLERANCE: f64 = 1e-4;
+
+/// The light field over a pixel rectangle of one plane, biquadratic
+/// ([`LightField::patch`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Patch {
+    origin: (f64, f64),
+    /// Reciprocal sides of the rectangle.
+    scale: (f64, f64),
+    /// The field at `x, y in {0, 1/2, 1}`, row by row (`values[y][x]`).
+    values: [[f64; 3]; 3],
+}
+
+impl Patch {
+    /// Illumination at `(u, v)` in the rectangle.
+    #[inline]
+    pub(super) fn at(&self, u: f64, v: f64) -> f32 {
+        let bx = lagrange((u - self.origin.0) * self.scale.0);
+        let by = lagrange((v - self.origin.1) * self.scale.1);
+        let mut field = 0.0;
+        for (row, wy) in self.values.iter().zip(by) {
+            field += wy * (row[0] * bx[0] + row[1] * bx[1] + row[2] * bx[2]);
+        }
+        clamp(field)
+    }
+}
+
+/// The Lagrange basis at nodes `0, 1/2, 1`, at `x`.
+#[inline]
+fn lagrange(x: f64) -> [f64; 3] {
+    [2.0 * (x - 0.5) * (x - 1.0), -4.0 * x * (x - 1.0), 2.0 * x * (x - 0.5)]
+}
+
+/// Relative illumination from the field: floored at [`MIN_ILLUMINATION`].
+#[inline]
+fn clamp(field: f64) -> f32 {
+    field.max(MIN_ILLUMINATION) as f32
 }
 
 /// Entries of the table of `cos` and `sin` over a turn: a power of two.

@@ -358,7 +358,14 @@ const PIXEL_SALT: u64 = 0x05ee_d0fa_11a5;
 /// Scene radiance before the sensor: per pixel, mean albedo over the pixel times the
 /// illumination, in `[0, 1]`-ish units (row-major, `width * height`).
 pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, params: &RenderParams) -> Vec<f32> {
-    radiance_with(world, camera, camera_from_world, params, Corners::ProveBlocks).0
+    radiance_with(
+        world,
+        camera,
+        camera_from_world,
+        params,
+        (Corners::ProveBlocks, LightAt::Patches),
+    )
+    .0
 }
 
 /// How the corner lattice is filled.
@@ -372,31 +379,71 @@ enum Corners {
     RayEach,
 }
 
-/// [`radiance`], with how the corners are filled, and how many blocks were proven uniform.
+/// How the illumination of the corner lattice is found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum LightAt {
+    /// A bilinear patch over a block of one surface where it is shown to be within
+    /// tolerance of the field ([`LightField::patch`]), else each corner's own.
+    Patches,
+    /// Each corner's own (the reference for the patches).
+    #[cfg_attr(not(test), allow(dead_code))]
+    EachCorner,
+}
+
+/// How many blocks of a frame were filled without their corners' rays, and how many were
+/// lit by a patch.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Filled {
+    proven: usize,
+    patched: usize,
+}
+
+impl std::ops::Add for Filled {
+    type Output = Filled;
+    fn add(self, other: Filled) -> Filled {
+        Filled {
+            proven: self.proven + other.proven,
+            patched: self.patched + other.patched,
+        }
+    }
+}
+
+/// [`radiance`], with how the corners and their light are found, and how many blocks
+/// were filled without rays or lit by a patch.
 fn radiance_with(
     world: &World,
     camera: &TrueCamera,
     camera_from_world: &Pose,
     params: &RenderParams,
-    corners: Corners,
-) -> (Vec<f32>, usize) {
+    (corners, light_mode): (Corners, LightAt),
+) -> (Vec<f32>, Filled) {
     let scene = Scene::new(world, camera, camera_from_world);
     let light = LightField::new(params, &scene.m, &scene.origin);
     let rooks = Rooks::new(params.samples_per_pixel);
     let (w, h) = (camera.width as usize, camera.height as usize);
     let mut out = vec![0f32; w * h];
-    let proven = out
+    let filled = out
         .par_chunks_mut(w * TILE)
         .enumerate()
         .map(|(band, rows)| {
-            let mut band = Band::new(&scene, &light, &rooks, (band * TILE, rows.len() / w), w, corners);
+            let mut band = Band::new(
+                &scene,
+                (&light, light_mode),
+                &rooks,
+                (band * TILE, rows.len() / w),
+                w,
+                corners,
+            );
             for c0 in (0..w).step_by(TILE) {
                 band.tile(c0, rows);
             }
-            band.proven
+            Filled {
+                proven: band.proven,
+                patched: band.patched,
+            }
         })
-        .sum();
-    (out, proven)
+        .reduce(Filled::default, |a, b| a + b);
+    (out, filled)
 }
 
 /// The anti-aliasing pattern of an edge pixel: `N = n^2` samples, one in each of `N`
@@ -472,15 +519,19 @@ struct Band<'a> {
     corners: Vec<(Albedo, f32)>,
     /// How the corner lattice is filled.
     corner_mode: Corners,
-    /// How many blocks were.
+    /// How its illumination is found.
+    light_mode: LightAt,
+    /// How many blocks were proven to show one albedo (or the sky).
     proven: usize,
+    /// How many blocks were lit by a patch.
+    patched: usize,
 }
 
 impl<'a> Band<'a> {
     /// The band of rows `r0..r0 + th` of an image `w` wide.
     fn new(
         scene: &'a Scene<'a>,
-        light: &'a LightField,
+        (light, light_mode): (&'a LightField, LightAt),
         rooks: &'a Rooks,
         (r0, th): (usize, usize),
         w: usize,
@@ -496,7 +547,9 @@ impl<'a> Band<'a> {
             candidates: Vec::with_capacity(scene.prepared.len()),
             corners: vec![(0.0, 1.0); (th + 1) * (w + 1)],
             corner_mode,
+            light_mode,
             proven: 0,
+            patched: 0,
         }
     }
 
@@ -567,20 +620,32 @@ impl<'a> Band<'a> {
         self.proven += matches!(pin, Pin::Sky | Pin::Uniform(..)) as usize;
         // Without uneven light the illumination does not depend on depth.
         let lit = self.light.amplitude != 0.0;
+        let patch = match pin {
+            Pin::Uniform(s, _) | Pin::On(s) if lit && self.light_mode == LightAt::Patches => {
+                self.light.patch((u0, u1, v0, v1), |u, v| self.scene.depth_on(s, u, v))
+            }
+            _ => None,
+        };
+        self.patched += patch.is_some() as usize;
         for j in first_j..=y1 {
             for i in first_i..=x1 {
                 let (u, v) = corner(i, j);
                 let (albedo, depth) = match pin {
                     Pin::Sky => (self.scene.sky, f64::INFINITY),
-                    Pin::Uniform(_, albedo) if !lit => (albedo, f64::INFINITY),
+                    Pin::Uniform(_, albedo) if !lit || patch.is_some() => (albedo, f64::INFINITY),
                     Pin::Uniform(s, albedo) => (albedo, self.scene.depth_on(s, u, v)),
+                    Pin::On(s) if patch.is_some() => (self.scene.albedo_on(s, u, v), f64::INFINITY),
                     Pin::On(s) => (self.scene.albedo_on(s, u, v), self.scene.depth_on(s, u, v)),
                     Pin::Mixed => {
                         let sample = self.scene.sample_among(u, v, &self.candidates);
                         (sample.albedo, sample.depth)
                     }
                 };
-                self.corners[j * stride + i] = (albedo, self.light.at(u, v, depth));
+                let illumination = match &patch {
+                    Some(patch) => patch.at(u, v),
+                    None => self.light.at(u, v, depth),
+                };
+                self.corners[j * stride + i] = (albedo, illumination);
             }
         }
         pin
@@ -601,13 +666,10 @@ mod tests {
     use crate::scenario::Scenario;
     use crate::world::Layout;
 
-    /// The block proofs change no bit of the radiance: every frame equals the one cast
-    /// with a ray per pixel corner, over three layouts (dense clutter, uneven light), the
-    /// four built-in target designs' scenarios, the desired and the initial view; and the
-    /// proofs did fill most blocks (so the comparison covers them).
-    #[test]
-    fn proven_blocks_give_the_ray_per_corner_image_bit_for_bit() {
-        let (mut proven, mut blocks) = (0, 0);
+    /// Frames to compare two ways of filling the corners on: three layouts (dense clutter,
+    /// uneven light), the four built-in target designs' scenarios, the desired and the
+    /// initial view, at half size. Each comes with its number of blocks.
+    fn frames(mut compare: impl FnMut(&str, &World, &TrueCamera, &Pose, &RenderParams, usize)) {
         for name in ["default", "marker", "zoom", "rot180-z"] {
             for layout in [Layout::Alcove, Layout::Floor, Layout::Wall] {
                 let mut scenario = Scenario::load(name).expect("built-in");
@@ -621,22 +683,60 @@ mod tests {
                 let world = scenario.world().expect("world");
                 let camera = scenario.true_camera();
                 let params = scenario.render_params();
+                let blocks = (camera.width as usize).div_ceil(BLOCK) * (camera.height as usize).div_ceil(BLOCK);
                 let start = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
                 for pose in [world.desired_from_world, start] {
-                    let (fast, n) = radiance_with(&world, &camera, &pose, &params, Corners::ProveBlocks);
-                    let (reference, none) = radiance_with(&world, &camera, &pose, &params, Corners::RayEach);
-                    assert_eq!(none, 0);
-                    let differ = fast
-                        .iter()
-                        .zip(&reference)
-                        .filter(|(a, b)| a.to_bits() != b.to_bits())
-                        .count();
-                    assert_eq!(differ, 0, "{name} {layout:?}: {differ} pixels differ");
-                    proven += n;
-                    blocks += (camera.width as usize).div_ceil(BLOCK) * (camera.height as usize).div_ceil(BLOCK);
+                    compare(&format!("{name} {layout:?}"), &world, &camera, &pose, &params, blocks);
                 }
             }
         }
+    }
+
+    /// The block proofs change no bit of the radiance: every frame equals the one cast
+    /// with a ray per pixel corner ([`frames`]), and the proofs did fill a third of the
+    /// blocks (so the comparison covers them).
+    #[test]
+    fn proven_blocks_give_the_ray_per_corner_image_bit_for_bit() {
+        let (mut proven, mut blocks) = (0, 0);
+        frames(|name, world, camera, pose, params, n| {
+            let (fast, filled) =
+                radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::EachCorner));
+            let (reference, none) = radiance_with(world, camera, pose, params, (Corners::RayEach, LightAt::EachCorner));
+            assert_eq!(none, Filled::default());
+            let differ = fast
+                .iter()
+                .zip(&reference)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(differ, 0, "{name}: {differ} pixels differ");
+            proven += filled.proven;
+            blocks += n;
+        });
         assert!(proven * 3 > blocks, "{proven} of {blocks} blocks proven uniform");
+    }
+
+    /// Lit by patches, every pixel's radiance (albedo, at most 1, times illumination) is
+    /// within the patch tolerance of the one lit corner by corner ([`frames`]), and most
+    /// blocks were lit by a patch.
+    #[test]
+    fn patches_light_every_pixel_as_its_corners_would_within_tolerance() {
+        // The patch tolerance, and the f32 rounding of the two illuminations.
+        const TOLERANCE: f64 = super::super::light::PATCH_TOLERANCE + 1e-6;
+        let (mut patched, mut blocks, mut worst) = (0, 0, 0f64);
+        frames(|name, world, camera, pose, params, n| {
+            let (fast, filled) = radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::Patches));
+            let (reference, _) =
+                radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::EachCorner));
+            for (a, b) in fast.iter().zip(&reference) {
+                let off = (*a as f64 - *b as f64).abs();
+                assert!(off <= TOLERANCE, "{name}: {a} against {b}");
+                worst = worst.max(off);
+            }
+            patched += filled.patched;
+            blocks += n;
+        });
+        assert!(patched * 2 > blocks, "{patched} of {blocks} blocks lit by a patch");
+        assert!(worst > 0.0, "the patches changed nothing");
+        eprintln!("worst {worst:e}, {patched} of {blocks} blocks patched");
     }
 }
