@@ -80,7 +80,12 @@ fn print_line(name: &str, status: &str, twist: &Twist, note: &str) {
 fn run(args: &Args) -> Result<(), String> {
     // Teach once: find and label the target in the desired image, and its line families.
     let desired = read_gray(&args.desired).map_err(|e| format!("desired image {e}"))?;
-    let (mut pipeline, taught) = Pipeline::teach(&desired, &TargetPrior::Auto, None, Params::default())
+    // Recorded frames: each answered in full, its vanishing points detected in the frame
+    // when tracking cannot give them (a robot loop would leave `detect_beside` at 1, so
+    // that no frame waits for a detection).
+    let mut params = Params::default();
+    params.vanishing.detect_beside = 0;
+    let (mut pipeline, taught) = Pipeline::teach(&desired, &TargetPrior::Auto, None, params)
         .map_err(|e| format!("{}: {e}", args.desired.display()))?;
     eprintln!("folder: {}: taught {}", args.desired.display(), taught.model.describe());
     if let Some(why) = &taught.vanishing_error {

@@ -158,11 +158,14 @@ impl Chain {
     /// Teach the pipeline the desired image (saying what it found) and build the
     /// controller for frames at `fps`.
     fn teach(args: &ProcessArgs, desired: &GrayImage, prior: &TargetPrior, fps: f64) -> anyhow::Result<Chain> {
-        let (pipeline, taught) = Pipeline::teach(desired, prior, args.choice.points(), pipeline::Params::default())
-            .map_err(|e| {
-                let hint = super::choice::how_to_choose(&e, false);
-                anyhow::anyhow!("{}: {e}{hint}", args.desired.display())
-            })?;
+        // Recorded frames: each is answered in full (its vanishing points detected in the
+        // frame when tracking cannot give them), as no control path waits on them.
+        let mut params = pipeline::Params::default();
+        params.vanishing.detect_beside = 0;
+        let (pipeline, taught) = Pipeline::teach(desired, prior, args.choice.points(), params).map_err(|e| {
+            let hint = super::choice::how_to_choose(&e, false);
+            anyhow::anyhow!("{}: {e}{hint}", args.desired.display())
+        })?;
         eprintln!("avs: {}: taught {}", args.desired.display(), taught.model.describe());
         if let Some(why) = &taught.vanishing_error {
             eprintln!(

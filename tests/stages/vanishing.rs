@@ -15,6 +15,15 @@ use rand::SeedableRng;
 
 use crate::common::*;
 
+/// The stage detecting in the frame that needs it (these tests look at one frame's answer;
+/// detection beside the control path has its own tests).
+fn in_frame(params: Params) -> Params {
+    Params {
+        detect_beside: 0,
+        ..params
+    }
+}
+
 /// Angle between two projective points after `A^-1`, degrees.
 fn direction_error(a_inv: &Mat3, est: &Vec3, truth: &Vec3) -> f64 {
     let (p, q) = ((a_inv * est).normalize(), (a_inv * truth).normalize());
@@ -116,7 +125,7 @@ fn run(n: usize, seed: u64, render_params: RenderParams) -> Report {
             }
         }
         let reference = Reference::from_image(&desired_image, Some(desired_target.points.into()), &params).unwrap();
-        let mut estimator = Estimator::new(reference.clone(), params.clone());
+        let mut estimator = Estimator::new(reference.clone(), in_frame(params.clone()));
         let result = estimator.process(&image, current_target.as_ref().ok().map(|d| &d.points));
         report.views += 1;
         let s = reference.conditioning;
@@ -307,7 +316,7 @@ fn degenerate(layout: Layout) -> Result<(), VanishingError> {
     let params = Params::default();
     let mut estimator = Estimator::new(
         Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
-        params,
+        in_frame(params),
     );
     let result = estimator.process(&image, Some(&p));
     result.estimate.map(|_| ())
@@ -371,7 +380,7 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
     let p = fiducial::teach(&image, &model, None, &fiducial::Params::default())
         .unwrap()
         .points;
-    let mut estimator = Estimator::new(reference, params);
+    let mut estimator = Estimator::new(reference, in_frame(params));
     let result = estimator.process(&image, Some(&p));
     assert_eq!(result.status[roof], FamilyStatus::Lost, "{:?}", result.status);
     match result.estimate {
@@ -380,53 +389,66 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
     }
 }
 
-/// A 60-frame approach from a random pose to the desired one: most frames after the first
-/// are tracked, the labels never change (a tracked frame may only lose a family until the
-/// next detection, and every detection labels the first frame's families) and `theta_bar`
-/// stays within 0.1 degree.
+/// A 60-frame approach from a random pose to the desired one (noise 1, blur 0.5 px): the
+/// reference, and per frame the image, the tracked target points and the true `theta`.
+struct Approach {
+    reference: Reference,
+    frames: Vec<(image::GrayImage, [avs_core::geometry::PixelPoint; 4], f64)>,
+}
+
+impl Approach {
+    fn new() -> Approach {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(31);
+        let world = alcove(31);
+        let camera = random_camera(&mut rng);
+        let start = random_pose(&mut rng, &world, &camera, 0.5);
+        let desired_from_camera = (start * world.desired_from_world.inverse()).inverse();
+        let path = avs_sim::trajectory::smooth_path(&desired_from_camera, 60, 30.0);
+        let render_params = RenderParams {
+            noise_sigma: 1.0,
+            blur_sigma_px: 0.5,
+            ..RenderParams::default()
+        };
+        let desired = render(&world, &camera, &world.desired_from_world, &render_params, 1000);
+        let model = prior();
+        let p_star = fiducial::teach(&desired, &model, None, &fiducial::Params::default())
+            .unwrap()
+            .points;
+        let reference = Reference::from_image(&desired, Some(p_star.into()), &Params::default()).unwrap();
+        let mut tracker = fiducial::Tracker::new(
+            fiducial::teach(&desired, &model, None, &fiducial::Params::default()).unwrap(),
+            fiducial::Params::default(),
+        );
+        let frames = path
+            .iter()
+            .enumerate()
+            .map(|(k, step)| {
+                let camera_from_desired = step.desired_from_camera.inverse();
+                let pose = camera_from_desired * world.desired_from_world;
+                let image = render(&world, &camera, &pose, &render_params, k as u64);
+                let observation = tracker.process(&image).expect("target tracked");
+                let points = observation.points.map(|p| p.pixel);
+                let theta = Truth::new(&camera, &world, &camera_from_desired).theta;
+                (image, points, theta)
+            })
+            .collect();
+        Approach { reference, frames }
+    }
+}
+
+/// [`Approach`] with the stage detecting in the frame that needs it: most frames after the
+/// first are tracked, the labels never change (a tracked frame may only lose a family until
+/// the next detection, and every detection labels the first frame's families) and
+/// `theta_bar` stays within 0.1 degree.
 #[test]
 fn tracking_follows_the_families_along_an_approach() {
-    let mut rng = rand_pcg::Pcg64::seed_from_u64(31);
-    let world = alcove(31);
-    let camera = random_camera(&mut rng);
-    let start = random_pose(&mut rng, &world, &camera, 0.5);
-    let desired_from_camera = (start * world.desired_from_world.inverse()).inverse();
-    let path = avs_sim::trajectory::smooth_path(&desired_from_camera, 60, 30.0);
-    let render_params = RenderParams {
-        noise_sigma: 1.0,
-        blur_sigma_px: 0.5,
-        ..RenderParams::default()
-    };
-    let desired = render(&world, &camera, &world.desired_from_world, &render_params, 1000);
-    let model = prior();
-    let p_star = fiducial::teach(&desired, &model, None, &fiducial::Params::default())
-        .unwrap()
-        .points;
-    let params = Params::default();
-    let mut estimator = Estimator::new(
-        Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
-        params,
-    );
-    let mut tracker = fiducial::Tracker::new(
-        fiducial::teach(&desired, &model, None, &fiducial::Params::default()).unwrap(),
-        fiducial::Params::default(),
-    );
+    let approach = Approach::new();
+    let mut estimator = Estimator::new(approach.reference.clone(), in_frame(Params::default()));
     let (mut tracked, mut worst, mut labels, mut first_labels) = (0, 0.0f64, None::<Vec<usize>>, None::<Vec<usize>>);
-    for (k, step) in path.iter().enumerate() {
-        let camera_from_desired = step.desired_from_camera.inverse();
-        let image = render(
-            &world,
-            &camera,
-            &(camera_from_desired * world.desired_from_world),
-            &render_params,
-            k as u64,
-        );
-        let observation = tracker.process(&image).expect("target tracked");
-        let points = observation.points.map(|p| p.pixel);
-        let result = estimator.process(&image, Some(&points));
+    for (k, (image, points, theta)) in approach.frames.iter().enumerate() {
+        let result = estimator.process(image, Some(points));
         let estimate = result.estimate.as_ref().unwrap_or_else(|e| panic!("frame {k}: {e}"));
-        let truth = Truth::new(&camera, &world, &camera_from_desired);
-        worst = worst.max((estimate.rotation.theta_bar - truth.theta).abs().to_degrees());
+        worst = worst.max((estimate.rotation.theta_bar - theta).abs().to_degrees());
         if result.tracked {
             tracked += 1;
         }
@@ -452,12 +474,74 @@ fn tracking_follows_the_families_along_an_approach() {
     assert!(worst <= 0.1, "worst theta error {worst} deg");
 }
 
+/// [`Approach`] with detections beside the control path (the default: joined at the frame
+/// after their own). Every answer is the same, bit for bit, whether each detection's thread
+/// is long done at its join (frames 40 ms apart) or still running (frames back to back);
+/// `theta_bar` stays within 0.1 degree as in the frame. By default a frame with nothing to
+/// track (the first) is detected in the frame, so every frame has `R_bar`; waiting for the
+/// detection then too (`beside_when_lost`), the first frame has none and says why.
+#[test]
+fn detections_beside_the_control_path_join_at_a_fixed_frame() {
+    let approach = Approach::new();
+    let defaults = Params::default();
+    assert_eq!(
+        (defaults.detect_beside, defaults.beside_when_lost),
+        (1, false),
+        "the defaults"
+    );
+    let run = |params: &Params, pause: std::time::Duration| {
+        let mut estimator = Estimator::new(approach.reference.clone(), params.clone());
+        let mut answers = Vec::new();
+        for (image, points, _) in &approach.frames {
+            let result = estimator.process(image, Some(points));
+            answers.push((
+                result
+                    .estimate
+                    .as_ref()
+                    .map(|e| e.rotation.theta_bar.to_bits())
+                    .map_err(|e| e.to_string()),
+                result.pairs().iter().map(|p| p.0).collect::<Vec<_>>(),
+                result.tracked,
+            ));
+            std::thread::sleep(pause);
+        }
+        answers
+    };
+    let waiting = Params {
+        beside_when_lost: true,
+        ..defaults.clone()
+    };
+    for (params, first_answered) in [(&defaults, 0), (&waiting, 1)] {
+        let back_to_back = run(params, std::time::Duration::ZERO);
+        let paused = run(params, std::time::Duration::from_millis(40));
+        assert_eq!(back_to_back, paused, "the answers depend on the threads' timing");
+        let mut worst = 0.0f64;
+        for (k, ((estimate, _, _), (_, _, theta))) in back_to_back.iter().zip(&approach.frames).enumerate() {
+            match estimate {
+                Err(e) if k < first_answered => assert!(e.contains("beside the control path"), "frame {k}: {e}"),
+                Err(e) => panic!("frame {k}: {e}"),
+                Ok(bits) => {
+                    assert!(k >= first_answered, "frame {k} has R_bar");
+                    worst = worst.max((f64::from_bits(*bits) - theta).abs().to_degrees());
+                }
+            }
+        }
+        let tracked = back_to_back.iter().filter(|a| a.2).count();
+        println!(
+            "beside (waiting when lost: {}): {tracked} of {} frames tracked, worst theta error {worst:.4} deg",
+            params.beside_when_lost,
+            back_to_back.len()
+        );
+        assert!(worst <= 0.1, "worst theta error {worst} deg");
+    }
+}
+
 #[test]
 fn bad_frames_give_errors_not_panics() {
     let world = alcove(3);
     let camera = TrueCamera::new(640, 480, [800.0, 0.0, 790.0, 320.0, 240.0]);
     let (reference, model, params) = teach(&world, &camera);
-    let mut estimator = Estimator::new(reference, params);
+    let mut estimator = Estimator::new(reference, in_frame(params));
     let pose = Pose::from_rotation_vector(Vec3::new(0.02, -0.03, 0.2), Vec3::new(0.02, -0.01, 0.05))
         * world.desired_from_world;
     let good = render(&world, &camera, &pose, &RenderParams::default(), 1);
@@ -598,7 +682,9 @@ fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
     let trial = TrialAtGoal::new(11);
     let a = trial.camera.true_intrinsics().matrix();
     let later = trial.frames(100..124);
-    let teach = |desired: &image::GrayImage| trial.teach(desired, Default::default());
+    let mut stages = avs_vision::pipeline::Params::default();
+    stages.vanishing = in_frame(stages.vanishing);
+    let teach = |desired: &image::GrayImage| trial.teach(desired, stages.clone());
     let single = trial.frames(0..1);
     let (single_bias, n1) = bias_at_goal(&mut teach(&single[0]), &later, &a);
     let (mean_bias, n16) = bias_at_goal(&mut teach(&trial.mean_frame()), &later, &a);
@@ -621,6 +707,7 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
     let later = trial.frames(100..124);
     let with_strong_sigma = |strong_sigma: f64| {
         let mut stages = avs_vision::pipeline::Params::default();
+        stages.vanishing = in_frame(stages.vanishing);
         stages.vanishing.strong_sigma = strong_sigma;
         let mut pipeline = trial.teach(&desired, stages);
         let thetas: Vec<f64> = later
@@ -652,7 +739,7 @@ fn a_family_lost_by_the_tracker_waits_for_the_periodic_detection() {
         .iter()
         .position(|f| f.in_plane)
         .expect("an in-plane family");
-    let mut estimator = Estimator::new(reference, params);
+    let mut estimator = Estimator::new(reference, in_frame(params));
     let frame = |k: u64| {
         let pose = Pose::from_rotation_vector(
             Vec3::new(0.02, -0.03, 0.2 + 0.001 * k as f64),

@@ -358,7 +358,12 @@ pub fn self_check(
     target: Option<[PixelPoint; 4]>,
     params: &vanishing::Params,
 ) -> SelfCheck {
-    let mut estimator = Estimator::new(reference.clone(), params.clone());
+    // One image: detected on the spot.
+    let params = vanishing::Params {
+        detect_beside: 0,
+        ..params.clone()
+    };
+    let mut estimator = Estimator::new(reference.clone(), params);
     let result = estimator.process(image, target.as_ref());
     let matched: Vec<(usize, usize)> = result
         .status

@@ -113,6 +113,16 @@ pub struct Params {
     /// Tracking: detect from scratch at least every this many frames (0: never while
     /// tracking succeeds).
     pub redetect_every: usize,
+    /// Tracking: a detection (periodic, or of a frame whose families were lost) runs on its
+    /// own thread beside the control path, and its families join the tracking this many
+    /// frames after the frame it was launched on, whatever the threads' timing (`0`: the
+    /// frame is detected on the spot, and waits for it).
+    pub detect_beside: usize,
+    /// Tracking, with `detect_beside > 0`: whether a frame with no family left to track
+    /// waits for the detection beside the control path too (held: no frame costs a
+    /// detection), rather than being detected in the frame (answered late rather than not
+    /// at all, the better choice when a detection fits in the frame period).
+    pub beside_when_lost: bool,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).
     pub prior_tolerance: f64,
@@ -153,6 +163,8 @@ impl Default for Params {
             track_profiles: 24,
             track_keep: 0.5,
             redetect_every: 10,
+            detect_beside: 1,
+            beside_when_lost: false,
             prior_tolerance: 10.0,
             prior_max_age: 30,
             start_tolerance: 60.0,
@@ -193,6 +205,16 @@ pub enum VanishingError {
     /// The matched directions do not fix the rotation (three coplanar directions).
     #[error("coplanar directions: the matched vanishing points do not fix the rotation ({0})")]
     CoplanarDirections(RotationError),
+    /// No family is tracked, and the detection that will find them runs beside the
+    /// control path ([`Params::detect_beside`]).
+    #[error("the line families are being detected beside the control path ({frames_left} frames to go)")]
+    Detecting {
+        /// Frames until its families join the tracking.
+        frames_left: usize,
+    },
+    /// The detection beside the control path ended without a result (its thread panicked).
+    #[error("the detection beside the control path ended without a result")]
+    DetectionLost,
     /// The estimate is not a conjugate rotation (a bad match or a bad measurement).
     #[error("R_bar rejected: {0}")]
     NotARotation(RotationError),

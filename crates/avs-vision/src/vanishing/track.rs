@@ -15,6 +15,20 @@
 //! tracked families, the frame is processed from scratch. The last accepted `R_bar` is
 //! kept for `prior_max_age` frames as mode (c)'s prior. `track_keep` counts against the family's size when it was last detected, so a
 //! family cannot thin out frame by frame.
+//!
+//! **Detection beside the control path.** A detection costs about ten times a tracked
+//! frame. With `detect_beside = D > 0` it does not hold up the frame that needs it: the
+//! frame is answered from what tracking gives (the partly tracked families, or no `R_bar`
+//! when none is left), the detection of that frame runs on its own thread, and `D` frames
+//! later its labelled families replace the tracked ones (unless theirs is a worse mode)
+//! and are tracked into that frame like the last frame's. The join is at a fixed frame,
+//! waiting for the thread if it is not done, so a sequence gives the same results however
+//! the threads are timed. A frame with no family left to track (the first, or after a
+//! loss) is detected in the frame: answered late rather than not at all. With
+//! `beside_when_lost` it waits for the detection beside too (the loop holds it), except
+//! while tracking is failing (since a frame waited, none was answered by tracking alone:
+//! blur or fast motion, where each frame needs its own detection), so the loop holds one
+//! frame per episode, not one in two.
 
 use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
@@ -23,6 +37,7 @@ use super::{check_image, FamilyStatus, FrameResult, Mode, Params, Reference, Van
 use avs_core::geometry::homography::{self, apply};
 use avs_core::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
+use std::sync::{Arc, Condvar, Mutex};
 
 /// Labelled families of the last frame.
 #[derive(Debug, Clone)]
@@ -46,6 +61,64 @@ pub struct Estimator {
     prior: Option<(Mat3, usize)>,
     /// Frames tracked since the last detection.
     tracked_frames: usize,
+    /// The detection running beside the control path, if any.
+    pending: Option<Pending>,
+    /// Whether tracking is failing: since a frame had nothing to track and waited for a
+    /// detection beside the control path, no frame was answered from tracking alone.
+    struggling: bool,
+}
+
+/// A detection running on its own thread, with what its frame's labelling needs.
+#[derive(Debug, Clone)]
+struct Pending {
+    /// Its families, when done.
+    found: Slot,
+    /// Its frame's target homography, pixels.
+    g_px: Option<Mat3>,
+    /// Mode (c)'s prior state at its frame.
+    prior: Option<(Mat3, usize)>,
+    /// Frames until it joins the tracking.
+    frames_left: usize,
+}
+
+/// The families a detection thread found (`None`: none, the detection failed), once it is
+/// done. Shared, so that a clone of the stage waits for the same thread.
+#[derive(Debug, Clone, Default)]
+struct Slot(Arc<(Mutex<Found>, Condvar)>);
+
+/// A detection's outcome, once known: its families (`None`: it failed).
+type Found = Option<Option<Vec<Family>>>;
+
+impl Slot {
+    /// Fill the slot (once).
+    fn fill(&self, found: Option<Vec<Family>>) {
+        let (lock, done) = &*self.0;
+        let mut slot = lock.lock().unwrap_or_else(|e| e.into_inner());
+        slot.get_or_insert(found);
+        done.notify_all();
+    }
+
+    /// Wait until the slot is filled; its families.
+    fn wait(&self) -> Option<Vec<Family>> {
+        let (lock, done) = &*self.0;
+        let mut slot = lock.lock().unwrap_or_else(|e| e.into_inner());
+        loop {
+            if let Some(found) = slot.as_ref() {
+                return found.clone();
+            }
+            slot = done.wait(slot).unwrap_or_else(|e| e.into_inner());
+        }
+    }
+}
+
+/// Fills its slot with "no families" if the thread ends without a result (a panic), so
+/// that the join cannot wait for ever.
+struct FillOnDrop(Slot);
+
+impl Drop for FillOnDrop {
+    fn drop(&mut self) {
+        self.0.fill(None);
+    }
 }
 
 /// Whether a partly tracked frame's `R_bar` comes by a mode as good as `last`'s: (a) and
@@ -75,6 +148,8 @@ impl Estimator {
             last: None,
             prior: None,
             tracked_frames: 0,
+            pending: None,
+            struggling: false,
         }
     }
 
@@ -87,6 +162,8 @@ impl Estimator {
     pub fn reset(&mut self) {
         self.last = None;
         self.prior = None;
+        self.pending = None;
+        self.struggling = false;
     }
 
     /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
@@ -108,6 +185,9 @@ impl Estimator {
             .map(|(r, age)| (r, age + 1))
             .filter(|(_, age)| *age <= self.params.prior_max_age);
         let g_px = g_n.filter(|g| g.iter().all(|x| x.is_finite())).copied();
+        if self.params.detect_beside > 0 {
+            return self.process_detecting_beside(image, g_px);
+        }
         // Every family tracked: done. Some lost: detect again (families that came back
         // into view are found), falling back on the partly tracked frame if that fails.
         // Every `redetect_every` frames the frame is detected anyway: the families of a
@@ -140,6 +220,135 @@ impl Estimator {
                 result
             }
             _ => detected,
+        }
+    }
+
+    /// [`Self::process_with_homography`] with detections beside the control path (the
+    /// module documentation): the same choices, but a frame that needs a detection launches
+    /// one and is answered from tracking.
+    fn process_detecting_beside(&mut self, image: &GrayImage, g_px: Option<Mat3>) -> FrameResult {
+        self.join_due_detection();
+        let due = self.params.redetect_every > 0 && self.tracked_frames + 1 >= self.params.redetect_every;
+        let last_mode = self.last.as_ref().map(|t| t.mode);
+        let tracked = self.track(image, g_px.as_ref());
+        self.tracked_frames += 1;
+        match tracked {
+            Some((result, complete)) if !due && (complete || keeps_mode(&result, last_mode)) => {
+                self.struggling = false;
+                return result;
+            }
+            // Nothing to track: detected here, unless asked to wait; and when waiting, not
+            // again since a frame waited (the families a detection found could not be
+            // followed into the next frame: fast motion, blur), or the loop would wait
+            // frame after frame.
+            None if !self.params.beside_when_lost || self.struggling => {
+                self.pending = None;
+                self.tracked_frames = 0;
+                return self.detect(image, g_px.as_ref());
+            }
+            _ => {}
+        }
+        if self.pending.is_none() {
+            self.launch(image, g_px);
+            self.tracked_frames = 0;
+        }
+        match tracked {
+            Some((result, _)) => result,
+            None => {
+                self.struggling = true;
+                let frames_left = self.pending.as_ref().map_or(0, |p| p.frames_left);
+                self.failed(VanishingError::Detecting { frames_left })
+            }
+        }
+    }
+
+    /// Start detecting `image` on its own thread (on this one if no thread can be had).
+    fn launch(&mut self, image: &GrayImage, g_px: Option<Mat3>) {
+        let found = Slot::default();
+        let job = {
+            let (image, params, s, found) = (
+                image.clone(),
+                self.params.clone(),
+                self.reference.conditioning,
+                found.clone(),
+            );
+            move || {
+                let guard = FillOnDrop(found);
+                let families = segments::detect(&image, &params)
+                    .ok()
+                    .map(|segs| families::group(&segs, &s, &params));
+                guard.0.fill(families);
+            }
+        };
+        // Shared, so that the job can still be run here if the thread cannot be spawned.
+        let shared = Arc::new(Mutex::new(Some(job)));
+        let spawned = {
+            let shared = shared.clone();
+            std::thread::Builder::new().name("avs-vanishing".into()).spawn(move || {
+                if let Some(job) = shared.lock().ok().and_then(|mut j| j.take()) {
+                    job();
+                }
+            })
+        };
+        if spawned.is_err() {
+            if let Some(job) = shared.lock().ok().and_then(|mut j| j.take()) {
+                job();
+            }
+        }
+        self.pending = Some(Pending {
+            found,
+            g_px,
+            prior: self.prior,
+            frames_left: self.params.detect_beside,
+        });
+    }
+
+    /// Count down the pending detection; at its frame, label its families as of the frame
+    /// it was launched on and let them replace the tracked ones unless theirs is a worse
+    /// mode.
+    fn join_due_detection(&mut self) {
+        let Some(pending) = self.pending.as_mut() else {
+            return;
+        };
+        pending.frames_left = pending.frames_left.saturating_sub(1);
+        if pending.frames_left > 0 {
+            return;
+        }
+        let pending = self.pending.take().expect("pending");
+        let Some(found) = pending.found.wait() else {
+            return;
+        };
+        let (tracked, prior) = (self.last.take(), self.prior);
+        // Labelled with its own frame's homography and prior, as it would have been there.
+        self.prior = pending.prior;
+        let g_c = self.conditioned(pending.g_px.as_ref());
+        let labels = correspond(
+            &self.reference,
+            &found,
+            g_c.as_ref(),
+            self.prior_for_mode_c().as_ref(),
+            &self.params,
+        );
+        let detected = self.finish(found, labels, pending.g_px.as_ref(), false, None);
+        // Mode (c)'s prior: the detection's `R_bar` (as old as its frame) or the one before,
+        // whichever is younger.
+        let age = self.params.detect_beside;
+        let from_detection = detected
+            .estimate
+            .is_ok()
+            .then_some(self.prior)
+            .flatten()
+            .map(|(r, _)| (r, age));
+        self.prior = match (prior, from_detection) {
+            (Some(before), Some(found)) => Some(if before.1 <= age { before } else { found }),
+            (before, found) => before.or(found),
+        };
+        let worse = tracked.as_ref().is_some_and(|t| {
+            let rank = |m: Mode| if m == Mode::Single { 1 } else { 2 };
+            mode_rank(&detected) < rank(t.mode)
+        });
+        if worse || self.last.is_none() {
+            self.last = tracked;
         }
     }
 
