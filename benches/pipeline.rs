@@ -15,7 +15,10 @@ use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion
 fn bench_pipeline(c: &mut Criterion) {
     let mut group = c.benchmark_group("pipeline");
     for size in common::SIZES {
-        let params = Params::default();
+        // Detections in the frame, so that the re-detection frame's cost is measured (by
+        // default it runs beside the control path, and that frame costs a tracked one).
+        let mut params = Params::default();
+        params.vanishing.detect_beside = 0;
         let redetect = params.vanishing.redetect_every;
         let scene = common::scene("default", size, redetect + 1);
         let label = &scene.label;
