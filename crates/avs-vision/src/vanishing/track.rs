@@ -17,9 +17,10 @@
 //! family cannot thin out frame by frame.
 //!
 //! **Detection beside the control path.** A detection costs about ten times a tracked
-//! frame. With `detect_beside = D > 0` it does not hold up the frame that needs it: the
-//! frame is answered from what tracking gives (the partly tracked families, or no `R_bar`
-//! when none is left), the detection of that frame runs on its own thread, and `D` frames
+//! frame. With `detect_beside = D > 0` it does not hold up a frame that tracking still
+//! answers (the periodic detection, or a family lost while the rest gives `R_bar`): the
+//! frame is answered from the tracked families, the detection of it runs on its own
+//! thread, and `D` frames
 //! later its labelled families replace the tracked ones (unless theirs is a worse mode)
 //! and are tracked into that frame like the last frame's. The join is at a fixed frame,
 //! waiting for the thread if it is not done, so a sequence gives the same results however
