@@ -210,10 +210,7 @@ fn a_repeated_frame_is_a_duplicate_and_keeps_a_hold_reason() {
     let camera = scenario.true_camera();
     let params = scenario.render_params();
     let desired = avs_sim::render(&world, &camera, &world.desired_from_world, &params, 0);
-    // Each frame answered in full (no detection beside the control path to wait for).
-    let mut stages = Params::default();
-    stages.vanishing.detect_beside = 0;
-    let (mut pipeline, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, stages.clone()).unwrap();
+    let (mut pipeline, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, Params::default()).unwrap();
     let camera_from_world = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
     let frame = avs_sim::render(&world, &camera, &camera_from_world, &params, 1);
     assert_eq!(pipeline.process(&frame).signals.status, Status::Valid);
@@ -226,11 +223,11 @@ fn a_repeated_frame_is_a_duplicate_and_keeps_a_hold_reason() {
     assert_eq!(pipeline.process(&blank).signals.status, Status::NoTarget);
     assert_eq!(pipeline.process(&blank).signals.status, Status::NoTarget);
     // With duplicates accepted, a repeat is processed like any frame.
-    let accepting_stages = Params {
+    let stages = Params {
         accept_duplicates: true,
-        ..stages
+        ..Params::default()
     };
-    let (mut accepting, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, accepting_stages).unwrap();
+    let (mut accepting, _) = Pipeline::teach(&desired, &scenario.target_prior(), None, stages).unwrap();
     assert_eq!(accepting.process(&frame).signals.status, Status::Valid);
     assert_eq!(accepting.process(&frame).signals.status, Status::Valid);
 }

@@ -219,11 +219,7 @@ fn rendered(seed: u64, render_params: RenderParams, title: &str) -> Rendered {
         let p = fiducial::teach(&image, &prior(), None, &fiducial::Params::default())
             .unwrap()
             .points;
-        // One frame: detected on the spot.
-        let params = vanishing::Params {
-            detect_beside: 0,
-            ..Default::default()
-        };
+        let params = vanishing::Params::default();
         let mut estimator = Estimator::new(
             Reference::from_image(&desired, Some(p_star.into()), &params).unwrap(),
             params,

@@ -1,8 +1,9 @@
 //! The scene's light: a smooth illumination field over the world (uneven light).
 //!
-//! It is evaluated at every pixel corner under uneven light, so it is cut to a dot product
-//! per wave and a cosine from a table ([`cos`]: within a few ulp of libm's, which the
-//! `f32` illumination cannot tell apart).
+//! Under uneven light it is evaluated at every pixel corner of the blocks it cannot be
+//! interpolated over ([`LightField::patch`]: nine evaluations for a block of one surface),
+//! so it is cut to a dot product per wave and a cosine from a table ([`cos`]: within a few
+//! ulp of libm's, which the `f32` illumination cannot tell apart).
 
 use super::RenderParams;
 use avs_core::geometry::Vec3;

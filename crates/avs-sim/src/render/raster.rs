@@ -382,7 +382,7 @@ enum Corners {
 /// How the illumination of the corner lattice is found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum LightAt {
-    /// A bilinear patch over a block of one surface where it is shown to be within
+    /// A biquadratic patch over a block of one surface where it is shown to be within
     /// tolerance of the field ([`LightField::patch`]), else each corner's own.
     Patches,
     /// Each corner's own (the reference for the patches).
@@ -630,6 +630,8 @@ impl<'a> Band<'a> {
         for j in first_j..=y1 {
             for i in first_i..=x1 {
                 let (u, v) = corner(i, j);
+                // The depth is read only by the light: infinite (unlit by the field) where
+                // it is not needed, without uneven light or with a patch.
                 let (albedo, depth) = match pin {
                     Pin::Sky => (self.scene.sky, f64::INFINITY),
                     Pin::Uniform(_, albedo) if !lit || patch.is_some() => (albedo, f64::INFINITY),

@@ -212,9 +212,6 @@ pub enum VanishingError {
         /// Frames until its families join the tracking.
         frames_left: usize,
     },
-    /// The detection beside the control path ended without a result (its thread panicked).
-    #[error("the detection beside the control path ended without a result")]
-    DetectionLost,
     /// The estimate is not a conjugate rotation (a bad match or a bad measurement).
     #[error("R_bar rejected: {0}")]
     NotARotation(RotationError),

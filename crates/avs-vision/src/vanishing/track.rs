@@ -112,8 +112,8 @@ impl Slot {
     }
 }
 
-/// Fills its slot with "no families" if the thread ends without a result (a panic), so
-/// that the join cannot wait for ever.
+/// Fills its slot with "no families" if the job ends without a result (a panic, or a
+/// thread that could not be spawned), so that the join cannot wait for ever.
 struct FillOnDrop(Slot);
 
 impl Drop for FillOnDrop {
@@ -263,39 +263,24 @@ impl Estimator {
         }
     }
 
-    /// Start detecting `image` on its own thread (on this one if no thread can be had).
+    /// Start detecting `image` on its own thread. If no thread can be had, the detection
+    /// ends without families (its slot filled by the dropped guard), as a failed one does.
     fn launch(&mut self, image: &GrayImage, g_px: Option<Mat3>) {
         let found = Slot::default();
-        let job = {
-            let (image, params, s, found) = (
-                image.clone(),
-                self.params.clone(),
-                self.reference.conditioning,
-                found.clone(),
-            );
-            move || {
-                let guard = FillOnDrop(found);
-                let families = segments::detect(&image, &params)
-                    .ok()
-                    .map(|segs| families::group(&segs, &s, &params));
-                guard.0.fill(families);
-            }
+        let (image, params, s, guard) = (
+            image.clone(),
+            self.params.clone(),
+            self.reference.conditioning,
+            FillOnDrop(found.clone()),
+        );
+        let job = move || {
+            let families = segments::detect(&image, &params)
+                .ok()
+                .map(|segs| families::group(&segs, &s, &params));
+            guard.0.fill(families);
         };
-        // Shared, so that the job can still be run here if the thread cannot be spawned.
-        let shared = Arc::new(Mutex::new(Some(job)));
-        let spawned = {
-            let shared = shared.clone();
-            std::thread::Builder::new().name("avs-vanishing".into()).spawn(move || {
-                if let Some(job) = shared.lock().ok().and_then(|mut j| j.take()) {
-                    job();
-                }
-            })
-        };
-        if spawned.is_err() {
-            if let Some(job) = shared.lock().ok().and_then(|mut j| j.take()) {
-                job();
-            }
-        }
+        // A failed spawn drops the job, and with it the guard.
+        let _ = std::thread::Builder::new().name("avs-vanishing".into()).spawn(job);
         self.pending = Some(Pending {
             found,
             g_px,
