@@ -2,16 +2,20 @@
 //!
 //! ```text
 //!  frame  --> Scene: every surface as affine functions of the pixel (u, v)
-//!  tile   --> the surfaces its frustum meets, nearest first (clipped polygons)
+//!  tile   --> the surfaces its frustum meets, nearest first (clipped polygons, after a
+//!             test of each surface's image rectangle)
 //!  block  --> what it sees (Scene::pin): the sky, one surface and one albedo (its corners
-//!             filled without rays), one surface (rays cast at it alone), or more
+//!             filled without rays), one surface (rays cast at it alone; each 4x4 square
+//!             of one albedo filled without look-ups, the others looking at the pattern
+//!             alone where no distractor reaches), or more (rays cast at the surfaces
+//!             that meet the block)
 //!  pixel  --> four corners agree: uniform; else n-rooks samples (Rooks)
 //! ```
 
 use super::light::LightField;
 use super::RenderParams;
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
-use crate::world::{Albedo, Surface, World};
+use crate::world::{Albedo, Over, Surface, World};
 use crate::TrueCamera;
 use avs_core::geometry::{Pose, Vec3};
 use rayon::prelude::*;
@@ -21,6 +25,9 @@ const NEAR: f64 = 1e-3;
 /// Half side of the pixel rectangle whose candidates a single ray ([`Scene::sample`]) is
 /// cast against, pixels.
 const PROBE_HALF_PX: f64 = 0.01;
+/// How far a surface's image rectangle is widened, pixels: far above the rounding of its
+/// projection, so that the rectangle test never drops a surface the clipping would keep.
+const BOX_MARGIN_PX: f64 = 1.0;
 
 /// A surface prepared for one frame: every quantity the per-sample test needs is an
 /// affine function of `(u, v)`, so a sample costs three dot products and one division.
@@ -35,6 +42,10 @@ struct Prepared<'a> {
     dir: [Vec3; 2],
     /// Corners in camera coordinates, for per-tile clipping.
     corners_in_camera: [Vec3; 4],
+    /// The pixel rectangle `[u0, u1] x [v0, v1]` its part beyond the near plane projects
+    /// into, widened by [`BOX_MARGIN_PX`] (`None`: wholly behind it): a tile outside it
+    /// cannot see the surface.
+    image_box: Option<[f64; 4]>,
 }
 
 /// A surface that may be seen in a tile, with the smallest depth of its part inside the
@@ -105,31 +116,56 @@ impl Polygon {
     }
 }
 
+/// The pixel rectangle a quad's part beyond the near plane projects into, widened by
+/// [`BOX_MARGIN_PX`] (`None`: wholly behind it). The part is a convex polygon in front of
+/// the camera, so its image is the convex hull of its vertices' images.
+fn image_box(a: &nalgebra::Matrix3<f64>, corners_in_camera: &[Vec3; 4]) -> Option<[f64; 4]> {
+    let front = Polygon::from_quad(corners_in_camera).clip(&Vec3::z(), NEAR);
+    if front.len == 0 {
+        return None;
+    }
+    let mut b = [f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY];
+    for x in &front.vertices[..front.len] {
+        let p = a * x;
+        let (u, v) = (p[0] / p[2], p[1] / p[2]);
+        b = [b[0].min(u), b[1].max(u), b[2].min(v), b[3].max(v)];
+    }
+    Some([
+        b[0] - BOX_MARGIN_PX,
+        b[1] + BOX_MARGIN_PX,
+        b[2] - BOX_MARGIN_PX,
+        b[3] + BOX_MARGIN_PX,
+    ])
+}
+
 impl<'a> Scene<'a> {
     /// Prepare the world for one camera pose.
     pub fn new(world: &'a World, camera: &TrueCamera, camera_from_world: &Pose) -> Self {
         let world_from_camera = camera_from_world.inverse();
         let m = world_from_camera.rotation * camera.true_intrinsics().inverse_matrix();
         let origin = world_from_camera.translation;
+        let a = camera.true_intrinsics().matrix();
         let prepared = world
             .surfaces
             .iter()
             .map(|s| {
                 let n = s.normal();
+                let corners_in_camera = s.corners().map(|c| camera_from_world.transform_point(&c));
                 Prepared {
                     surface: s,
                     num: n.dot(&(s.center - origin)),
                     den: m.transpose() * n,
                     off: [s.axes[0].dot(&(origin - s.center)), s.axes[1].dot(&(origin - s.center))],
                     dir: [m.transpose() * s.axes[0], m.transpose() * s.axes[1]],
-                    corners_in_camera: s.corners().map(|c| camera_from_world.transform_point(&c)),
+                    image_box: image_box(&a, &corners_in_camera),
+                    corners_in_camera,
                 }
             })
             .collect();
         Scene {
             prepared,
             m,
-            a: camera.true_intrinsics().matrix(),
+            a,
             origin,
             sky: world.sky,
         }
@@ -141,7 +177,13 @@ impl<'a> Scene<'a> {
     fn candidates(&self, u0: f64, u1: f64, v0: f64, v1: f64, out: &mut Vec<Candidate>) {
         out.clear();
         let planes = self.frustum(u0, u1, v0, v1);
-        for index in 0..self.prepared.len() {
+        for (index, p) in self.prepared.iter().enumerate() {
+            let Some([bu0, bu1, bv0, bv1]) = p.image_box else {
+                continue;
+            };
+            if bu1 < u0 || bu0 > u1 || bv1 < v0 || bv0 > v1 {
+                continue;
+            }
             if let Some(min_depth) = self.min_depth_in(index, &planes) {
                 out.push(Candidate { index, min_depth });
             }
@@ -177,6 +219,19 @@ impl<'a> Scene<'a> {
             }
         }
         poly.vertices[..poly.len].iter().map(|x| x[2]).min_by(f64::total_cmp)
+    }
+
+    /// The candidates among `candidates` whose surface meets the frustum through the pixel
+    /// rectangle `[u0, u1] x [v0, v1]`, in their order: no ray through the rectangle can
+    /// meet any other, so [`Scene::hit_among`] finds the same among these.
+    fn meeting(&self, (u0, u1, v0, v1): (f64, f64, f64, f64), candidates: &[Candidate], out: &mut Vec<Candidate>) {
+        let planes = self.frustum(u0, u1, v0, v1);
+        out.clear();
+        out.extend(
+            candidates
+                .iter()
+                .filter(|c| self.min_depth_in(c.index, &planes).is_some()),
+        );
     }
 
     /// The sample seen through pixel coordinates `(u, v)` (one ray; for oracles, not speed).
@@ -250,16 +305,39 @@ impl<'a> Scene<'a> {
         p.num / p.den.dot(&Vec3::new(u, v, 1.0))
     }
 
-    /// The albedo at the point of surface `s` seen through `(u, v)`, for a ray known to
-    /// meet `s` first (the arithmetic of [`Scene::hit_among`], so the same bits).
+    /// The local coordinates of the point of surface `s`'s plane seen through `(u, v)`
+    /// (the arithmetic of [`Scene::hit_among`], so the same bits).
     #[inline]
-    fn albedo_on(&self, s: usize, u: f64, v: f64) -> Albedo {
+    fn local_on(&self, s: usize, u: f64, v: f64) -> [f64; 2] {
         let p = &self.prepared[s];
         let q = Vec3::new(u, v, 1.0);
         let t = p.num / p.den.dot(&q);
-        let s1 = p.off[0] + t * p.dir[0].dot(&q);
-        let s2 = p.off[1] + t * p.dir[1].dot(&q);
-        p.surface.albedo(s1, s2)
+        [p.off[0] + t * p.dir[0].dot(&q), p.off[1] + t * p.dir[1].dot(&q)]
+    }
+
+    /// The albedo at the point of surface `s` seen through `(u, v)`, for a ray known to
+    /// meet `s` first (the arithmetic of [`Scene::hit_among`], so the same bits), in a
+    /// rectangle that shows `over` of `s` ([`Scene::over_on`]).
+    #[inline]
+    fn albedo_on(&self, s: usize, over: Over, u: f64, v: f64) -> Albedo {
+        let [s1, s2] = self.local_on(s, u, v);
+        self.prepared[s].surface.albedo_as(over, s1, s2)
+    }
+
+    /// What surface `s` shows through the pixel rectangle `[u0, u1] x [v0, v1]`, for a
+    /// rectangle inside a block pinned to `s` ([`Scene::pin`]): its footprint is the convex
+    /// quadrilateral of its corners' points on `s`, and [`Surface::over`] tells what the
+    /// quadrilateral's bounding box shows.
+    fn over_on(&self, s: usize, (u0, u1, v0, v1): (f64, f64, f64, f64)) -> Over {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for (u, v) in [(u0, v0), (u1, v0), (u0, v1), (u1, v1)] {
+            let local = self.local_on(s, u, v);
+            for k in 0..2 {
+                lo[k] = lo[k].min(local[k]);
+                hi[k] = hi[k].max(local[k]);
+            }
+        }
+        self.prepared[s].surface.over(lo, hi)
     }
 
     /// What is seen through the whole pixel rectangle `[u0, u1] x [v0, v1]`, as far as
@@ -346,6 +424,16 @@ const PINNED_MARGIN_M: f64 = 1e-9;
 /// Block size in pixels: what a block sees is proven once for all its pixels
 /// ([`Scene::pin`]).
 const BLOCK: usize = 8;
+/// Side of the squares, in pixels, a block of one surface with edges on it is split into:
+/// each that shows one albedo ([`Scene::uniform_on`]) has its corners filled without
+/// looking the albedo up.
+const SUB_BLOCK: usize = 4;
+/// Squares along a block's side.
+const SUBS: usize = BLOCK.div_ceil(SUB_BLOCK);
+/// What each square of a block shows ([`Scene::over_on`]), row by row.
+type Squares = [[Over; SUBS]; SUBS];
+/// A block of pixels: columns `x0..x1`, band rows `y0..y1`.
+type Rect = (usize, usize, usize, usize);
 
 /// Tile size in pixels: each tile gets its own candidate list.
 const TILE: usize = 16;
@@ -513,6 +601,9 @@ struct Band<'a> {
     w: usize,
     /// The current tile's candidates.
     candidates: Vec<Candidate>,
+    /// Those of the current block, if it is not shown to see one surface
+    /// ([`Scene::meeting`]).
+    in_block: Vec<Candidate>,
     /// The band's corner lattice, `(th + 1) x (w + 1)`: albedo and illumination. A corner
     /// on a tile boundary lies in both tiles' (closed) frusta, so either tile's candidate
     /// list is right for it.
@@ -545,6 +636,7 @@ impl<'a> Band<'a> {
             th,
             w,
             candidates: Vec::with_capacity(scene.prepared.len()),
+            in_block: Vec::with_capacity(scene.prepared.len()),
             corners: vec![(0.0, 1.0); (th + 1) * (w + 1)],
             corner_mode,
             light_mode,
@@ -567,16 +659,17 @@ impl<'a> Band<'a> {
         for y0 in (0..th).step_by(BLOCK) {
             for x0 in (c0..c0 + tw).step_by(BLOCK) {
                 let (x1, y1) = ((x0 + BLOCK).min(c0 + tw), (y0 + BLOCK).min(th));
-                let pin = self.block_corners(x0, x1, y0, y1);
-                self.shade_block(x0, x1, y0, y1, pin, rows);
+                let (pin, squares) = self.block_corners(x0, x1, y0, y1);
+                self.shade_block((x0, x1, y0, y1), (pin, &squares), rows);
             }
         }
     }
 
     /// Shade the pixels of the block of columns `x0..x1` and band rows `y0..y1` from the
     /// corner lattice: a pixel whose four corners agree is uniform, any other gets the
-    /// [`Rooks`] samples, cast at the block's one surface when it has one.
-    fn shade_block(&self, x0: usize, x1: usize, y0: usize, y1: usize, pin: Pin, rows: &mut [f32]) {
+    /// [`Rooks`] samples, cast at the block's one surface when it has one (looking up only
+    /// what its square of the block shows).
+    fn shade_block(&self, (x0, x1, y0, y1): Rect, (pin, squares): (Pin, &Squares), rows: &mut [f32]) {
         let stride = self.w + 1;
         let corners = &self.corners;
         for j in y0..y1 {
@@ -590,10 +683,13 @@ impl<'a> Band<'a> {
                     Pin::Uniform(_, albedo) => albedo,
                     _ if self.rooks.n <= 1 => self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo,
                     _ if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 => a.0,
-                    Pin::On(s) => self.rooks.mean_albedo(c, r, |u, v| self.scene.albedo_on(s, u, v)),
+                    Pin::On(s) => {
+                        let over = squares[(j - y0) / SUB_BLOCK][(c - x0) / SUB_BLOCK];
+                        self.rooks.mean_albedo(c, r, |u, v| self.scene.albedo_on(s, over, u, v))
+                    }
                     Pin::Mixed => self
                         .rooks
-                        .mean_albedo(c, r, |u, v| self.scene.sample_among(u, v, &self.candidates).albedo),
+                        .mean_albedo(c, r, |u, v| self.scene.sample_among(u, v, &self.in_block).albedo),
                 };
                 rows[j * self.w + c] = albedo * illum;
             }
@@ -604,9 +700,9 @@ impl<'a> Band<'a> {
     /// `x0..=x1`, `y0..=y1`, less those its left and upper neighbours filled), and say what
     /// the block sees ([`Scene::pin`]): a uniform block's corners are its one albedo at its
     /// surface's depth, a pinned one's are cast at its surface alone, any other's are one
-    /// ray each among the tile's candidates. Either way each corner holds what its own ray
-    /// gives.
-    fn block_corners(&mut self, x0: usize, x1: usize, y0: usize, y1: usize) -> Pin {
+    /// ray each among the tile's candidates that meet the block ([`Scene::meeting`]).
+    /// Either way each corner holds what its own ray gives.
+    fn block_corners(&mut self, x0: usize, x1: usize, y0: usize, y1: usize) -> (Pin, Squares) {
         let stride = self.w + 1;
         let first_i = if x0 == 0 { 0 } else { x0 + 1 };
         let first_j = if y0 == 0 { 0 } else { y0 + 1 };
@@ -617,6 +713,14 @@ impl<'a> Band<'a> {
         } else {
             Pin::Mixed
         };
+        if pin == Pin::Mixed {
+            if self.corner_mode == Corners::ProveBlocks {
+                self.scene
+                    .meeting((u0, u1, v0, v1), &self.candidates, &mut self.in_block);
+            } else {
+                self.in_block.clone_from(&self.candidates);
+            }
+        }
         self.proven += matches!(pin, Pin::Sky | Pin::Uniform(..)) as usize;
         // Without uneven light the illumination does not depend on depth.
         let lit = self.light.amplitude != 0.0;
@@ -627,6 +731,25 @@ impl<'a> Band<'a> {
             _ => None,
         };
         self.patched += patch.is_some() as usize;
+        // What each square of a block pinned to one surface shows: a square of one albedo
+        // needs no look-up at its corners, one clear of distractors looks at the pattern.
+        let mut squares = [[Over::All; SUBS]; SUBS];
+        if let Pin::On(s) = pin {
+            for (b, row) in squares.iter_mut().enumerate() {
+                for (a, square) in row.iter_mut().enumerate() {
+                    let (i0, j0) = (x0 + a * SUB_BLOCK, y0 + b * SUB_BLOCK);
+                    if i0 < x1 && j0 < y1 {
+                        let (i1, j1) = ((i0 + SUB_BLOCK).min(x1), (j0 + SUB_BLOCK).min(y1));
+                        let ((su0, sv0), (su1, sv1)) = (corner(i0, j0), corner(i1, j1));
+                        *square = self.scene.over_on(s, (su0, su1, sv0, sv1));
+                    }
+                }
+            }
+        }
+        // The square a corner lies in (on a shared side, the later one: its closed
+        // footprint holds the corner too).
+        let square_of =
+            |i: usize, j: usize| squares[((j - y0) / SUB_BLOCK).min(SUBS - 1)][((i - x0) / SUB_BLOCK).min(SUBS - 1)];
         for j in first_j..=y1 {
             for i in first_i..=x1 {
                 let (u, v) = corner(i, j);
@@ -636,10 +759,17 @@ impl<'a> Band<'a> {
                     Pin::Sky => (self.scene.sky, f64::INFINITY),
                     Pin::Uniform(_, albedo) if !lit || patch.is_some() => (albedo, f64::INFINITY),
                     Pin::Uniform(s, albedo) => (albedo, self.scene.depth_on(s, u, v)),
-                    Pin::On(s) if patch.is_some() => (self.scene.albedo_on(s, u, v), f64::INFINITY),
-                    Pin::On(s) => (self.scene.albedo_on(s, u, v), self.scene.depth_on(s, u, v)),
+                    Pin::On(s) => {
+                        let albedo = self.scene.albedo_on(s, square_of(i, j), u, v);
+                        let depth = if !lit || patch.is_some() {
+                            f64::INFINITY
+                        } else {
+                            self.scene.depth_on(s, u, v)
+                        };
+                        (albedo, depth)
+                    }
                     Pin::Mixed => {
-                        let sample = self.scene.sample_among(u, v, &self.candidates);
+                        let sample = self.scene.sample_among(u, v, &self.in_block);
                         (sample.albedo, sample.depth)
                     }
                 };
@@ -650,7 +780,7 @@ impl<'a> Band<'a> {
                 self.corners[j * stride + i] = (albedo, illumination);
             }
         }
-        pin
+        (pin, squares)
     }
 }
 

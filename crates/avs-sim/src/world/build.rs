@@ -271,11 +271,11 @@ mod floor {
             Vec3::new(tiles.cos(), 0.0, tiles.sin()),
             Vec3::new(-tiles.sin(), 0.0, tiles.cos()),
         );
-        let pattern = Pattern::Checker {
-            size: b.draws.value(TILE),
-            a: b.draws.gray(TILE_GRAYS.0),
-            b: b.draws.gray(TILE_GRAYS.1),
-        };
+        let pattern = Pattern::checker(
+            b.draws.value(TILE),
+            b.draws.gray(TILE_GRAYS.0),
+            b.draws.gray(TILE_GRAYS.1),
+        );
         b.surfaces.push(Surface {
             name: "floor",
             center: Vec3::new(0.0, floor_y, FLOOR_CENTER_Z_M),
@@ -384,11 +384,11 @@ mod alcove {
             b.clutter(1, BACK_CLUTTER_CELL_M),
         );
         b.surfaces.push(surface);
-        let tiles = Pattern::Checker {
-            size: b.draws.value(TILE),
-            a: b.draws.gray(TILE_GRAYS.0),
-            b: b.draws.gray(TILE_GRAYS.1),
-        };
+        let tiles = Pattern::checker(
+            b.draws.value(TILE),
+            b.draws.gray(TILE_GRAYS.0),
+            b.draws.gray(TILE_GRAYS.1),
+        );
         b.surfaces.push(rect(
             "alcove-floor",
             Vec3::new(-w, floor, front),
@@ -506,11 +506,7 @@ mod alcove {
             "room-floor",
             Vec3::new(-rx, ry.1, rz0),
             Vec3::new(rx, ry.1, rz1),
-            Pattern::Checker {
-                size: tile,
-                a: gray(tile_a),
-                b: gray(tile_b),
-            },
+            Pattern::checker(tile, gray(tile_a), gray(tile_b)),
             None,
         ));
         b.surfaces.push(rect(

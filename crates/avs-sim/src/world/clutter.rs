@@ -43,6 +43,8 @@ pub(crate) struct ClutterSpec {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct Clutter {
     spec: ClutterSpec,
+    /// `1 / spec.cell` (a product is cheaper than a quotient per sample).
+    per_cell: f64,
     /// Cell indices of the table's first column and row.
     first: [i64; 2],
     /// Columns and rows of the table.
@@ -133,6 +135,7 @@ impl ClutterSpec {
             .collect();
         Clutter {
             spec: self,
+            per_cell: 1.0 / self.cell,
             first: [i0, j0],
             cells: [ni, nj],
             blobs,
@@ -174,7 +177,7 @@ impl Clutter {
     /// The blob covering local point `(s1, s2)`, if any: its gray.
     #[inline]
     pub(crate) fn blob_at(&self, s1: f64, s2: f64) -> Option<Albedo> {
-        let (ci, cj) = (fast_floor(s1 / self.spec.cell), fast_floor(s2 / self.spec.cell));
+        let (ci, cj) = (fast_floor(s1 * self.per_cell), fast_floor(s2 * self.per_cell));
         let covered = |b: &Blob| b.covers(s1, s2).then_some(b.gray);
         match self.tabulated(ci, cj) {
             Some(blob) => blob.as_ref().and_then(covered),

@@ -23,6 +23,7 @@ use avs_core::geometry::{Pose, Vec3};
 mod build;
 mod clutter;
 mod uniform;
+pub(crate) use uniform::Over;
 
 pub(crate) use clutter::{Clutter, ClutterSpec};
 use uniform::circle_meets_box;
@@ -98,6 +99,8 @@ pub(crate) enum Pattern {
     Checker {
         /// Square side in metres.
         size: f64,
+        /// `1 / size` (a product is cheaper than a quotient per sample).
+        per_m: f64,
         /// Gray of the even squares.
         a: Albedo,
         /// Gray of the odd squares.
@@ -107,6 +110,8 @@ pub(crate) enum Pattern {
     Stripes {
         /// Width of two bands in metres.
         period: f64,
+        /// Bands per metre, `2 / period`.
+        bands_per_m: f64,
         /// Unit normal of the edges in local axes: `(-sin a, cos a)` for edges at angle `a`
         /// (see [`Pattern::stripes`]).
         edge_normal: [f64; 2],
@@ -131,7 +136,18 @@ impl Pattern {
     pub(crate) fn stripes(period: f64, edge_angle: f64, a: Albedo, b: Albedo) -> Pattern {
         Pattern::Stripes {
             period,
+            bands_per_m: 2.0 / period,
             edge_normal: [-edge_angle.sin(), edge_angle.cos()],
+            a,
+            b,
+        }
+    }
+
+    /// A checkerboard of squares of side `size`.
+    pub(crate) fn checker(size: f64, a: Albedo, b: Albedo) -> Pattern {
+        Pattern::Checker {
+            size,
+            per_m: 1.0 / size,
             a,
             b,
         }
@@ -380,14 +396,21 @@ pub(crate) fn fast_floor(x: f64) -> f64 {
 
 impl Surface {
     /// Albedo at local coordinates.
+    #[inline]
     pub(crate) fn albedo(&self, s1: f64, s2: f64) -> Albedo {
         if let Some(blob) = self.clutter.as_ref().and_then(|c| c.blob_at(s1, s2)) {
             return blob;
         }
+        self.pattern_albedo(s1, s2)
+    }
+
+    /// Albedo of the pattern alone (no distractor) at local coordinates.
+    #[inline]
+    pub(crate) fn pattern_albedo(&self, s1: f64, s2: f64) -> Albedo {
         match &self.pattern {
             Pattern::Uniform(g) => *g,
-            Pattern::Checker { size, a, b } => {
-                let k = fast_floor(s1 / size) as i64 + fast_floor(s2 / size) as i64;
+            Pattern::Checker { per_m, a, b, .. } => {
+                let k = fast_floor(s1 * per_m) as i64 + fast_floor(s2 * per_m) as i64;
                 if k & 1 == 0 {
                     *a
                 } else {
@@ -395,14 +418,15 @@ impl Surface {
                 }
             }
             Pattern::Stripes {
-                period,
+                bands_per_m,
                 edge_normal,
                 a,
                 b,
+                ..
             } => {
                 // Distance across the bands, along the edge normal.
                 let across = edge_normal[0] * s1 + edge_normal[1] * s2;
-                if (fast_floor(across * (2.0 / period)) as i64) & 1 == 0 {
+                if (fast_floor(across * bands_per_m) as i64) & 1 == 0 {
                     *a
                 } else {
                     *b

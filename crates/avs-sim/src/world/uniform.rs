@@ -19,23 +19,46 @@ pub(crate) fn circle_meets_box(c: [f64; 2], r2: f64, lo: [f64; 2], hi: [f64; 2])
     dx * dx + dy * dy <= r2
 }
 
+/// What a surface shows over a box of its local coordinates ([`Surface::over`]), and so
+/// what its albedo there must look at ([`Surface::albedo_as`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Over {
+    /// One albedo.
+    One(Albedo),
+    /// Its pattern alone: no distractor reaches into the box.
+    Pattern,
+    /// Its pattern and its distractors.
+    All,
+}
+
 impl Surface {
     /// The one albedo of the closed box `lo..=hi` of local coordinates, if it provably has
     /// one; `None` if an edge may cross it (or the box is too large to tell cheaply).
     pub(crate) fn uniform_over(&self, lo: [f64; 2], hi: [f64; 2]) -> Option<Albedo> {
+        match self.over(lo, hi) {
+            Over::One(albedo) => Some(albedo),
+            Over::Pattern | Over::All => None,
+        }
+    }
+
+    /// What the closed box `lo..=hi` of local coordinates shows: one albedo, the pattern
+    /// alone (no distractor reaches into it), or both (or too large a box to tell cheaply).
+    pub(crate) fn over(&self, lo: [f64; 2], hi: [f64; 2]) -> Over {
         let lo = [lo[0] - MARGIN_M, lo[1] - MARGIN_M];
         let hi = [hi[0] + MARGIN_M, hi[1] + MARGIN_M];
         if self.clutter.as_ref().is_some_and(|c| !c.clear_of(lo, hi)) {
-            return None;
+            return Over::All;
         }
         let one = match &self.pattern {
             Pattern::Uniform(_) => true,
-            Pattern::Checker { size, .. } => {
-                fast_floor(lo[0] / size) == fast_floor(hi[0] / size)
-                    && fast_floor(lo[1] / size) == fast_floor(hi[1] / size)
+            Pattern::Checker { per_m, .. } => {
+                fast_floor(lo[0] * per_m) == fast_floor(hi[0] * per_m)
+                    && fast_floor(lo[1] * per_m) == fast_floor(hi[1] * per_m)
             }
             Pattern::Stripes {
-                period, edge_normal, ..
+                bands_per_m,
+                edge_normal,
+                ..
             } => {
                 // `across` is linear: its extremes over the box are at the box's corners.
                 let across = |s1: f64, s2: f64| edge_normal[0] * s1 + edge_normal[1] * s2;
@@ -48,7 +71,7 @@ impl Surface {
                 let (min, max) = values
                     .iter()
                     .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-                let band = |a: f64| fast_floor(a * (2.0 / period));
+                let band = |a: f64| fast_floor(a * bands_per_m);
                 band(min - MARGIN_M) == band(max + MARGIN_M)
             }
             Pattern::Target { spec, .. } => {
@@ -56,7 +79,22 @@ impl Surface {
                 spec.uniform_over([x + lo[0], y + lo[1]], [x + hi[0], y + hi[1]])
             }
         };
-        one.then(|| self.albedo((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0))
+        if one {
+            Over::One(self.albedo((lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0))
+        } else {
+            Over::Pattern
+        }
+    }
+
+    /// The albedo at local coordinates in a box that shows `over` ([`Surface::over`]): the
+    /// same as [`Surface::albedo`] there, with only what the box shows looked at.
+    #[inline]
+    pub(crate) fn albedo_as(&self, over: Over, s1: f64, s2: f64) -> Albedo {
+        match over {
+            Over::One(albedo) => albedo,
+            Over::Pattern => self.pattern_albedo(s1, s2),
+            Over::All => self.albedo(s1, s2),
+        }
     }
 }
 
