@@ -98,6 +98,7 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
     let faults = FaultPlan::new(&scenario.faults, scenario.fps, &world)
         .map_err(|e| anyhow::anyhow!("scenario '{}': {e}", scenario.name))?;
     let mut last: Option<image::GrayImage> = None;
+    let mut cache = avs_sim::render::RadianceCache::default();
     let started = std::time::Instant::now();
     for (k, pose) in poses.iter().enumerate() {
         let camera_from_desired: Pose = pose.desired_from_camera.inverse();
@@ -105,7 +106,13 @@ pub fn run(args: &RenderArgs) -> anyhow::Result<()> {
         // Injected faults: a dropped frame leaves a gap in the numbering, a repeated one
         // is the previous image again; truth.csv keeps a row for every pose.
         let path = args.out.join(format!("frame_{k:05}.png"));
-        match faults.deliver(k, &world, &camera, &camera_from_world, &params, k as u64) {
+        match faults.deliver(
+            k,
+            (&world, &camera),
+            &camera_from_world,
+            (&params, k as u64),
+            &mut cache,
+        ) {
             Delivery::Frame(img) => {
                 avs::output::save_png(&img, &path)?;
                 last = Some(img);

@@ -119,6 +119,8 @@ enum Measurement {
         faults: FaultPlan,
         /// The last image the camera delivered (what a repeated frame repeats).
         last: Option<image::GrayImage>,
+        /// The last radiance traced: a camera that holds still is not traced again.
+        cache: Box<avs_sim::render::RadianceCache>,
     },
 }
 
@@ -215,6 +217,7 @@ impl Session {
                     params,
                     faults,
                     last: None,
+                    cache: Default::default(),
                 }
             }
         };
@@ -280,11 +283,16 @@ impl Session {
         world.desired_from_world = desired_from_world;
         self.teachings += 1;
         if let Measurement::Pixels {
-            pipeline, params, last, ..
+            pipeline,
+            params,
+            last,
+            cache,
+            ..
         } = &mut self.measurement
         {
             **pipeline = teach(&self.spec, &world, &self.camera, params, self.teachings)?;
             *last = None;
+            cache.clear();
         }
         self.world = world;
         self.camera_from_desired = camera_from_world * desired_from_world.inverse();
@@ -377,6 +385,7 @@ impl Measurement {
             params,
             faults,
             last,
+            cache,
         } = self
         else {
             return Measured::signals(ideal::signals(truth, servo_point), StageTimes::default());
@@ -386,11 +395,10 @@ impl Measurement {
         let fault = faults.label(frame);
         let delivered = match faults.deliver(
             frame,
-            place.world,
-            place.camera,
+            (place.world, place.camera),
             &camera_from_world,
-            params,
-            frame as u64 + 1,
+            (params, frame as u64 + 1),
+            cache,
         ) {
             Delivery::Frame(image) => Some(image),
             Delivery::Repeat => last.clone(),

@@ -15,7 +15,7 @@
 //! A fault changes only what the camera delivers, never the true pose: the loop is judged
 //! on the truth, so a fault that moved the camera would be a different experiment.
 
-use super::render::{render, render_motion_blurred, RenderParams};
+use super::render::{render, render_motion_blurred, RadianceCache, RenderParams};
 use super::world::TargetKind;
 use super::{TrueCamera, World};
 use avs_core::geometry::{so3, Pose, Vec3};
@@ -287,19 +287,20 @@ impl FaultPlan {
     }
 
     /// What the camera delivers at `frame` from the true pose `camera_from_world`
-    /// (`noise_index` selects the noise realization, as in [`render`]).
+    /// (`noise_index` selects the noise realization, as in [`render`]); a frame
+    /// with no fault is rendered through `cache` (a camera that has not moved is not traced
+    /// again).
     pub fn deliver(
         &self,
         frame: usize,
-        world: &World,
-        camera: &TrueCamera,
+        (world, camera): (&World, &TrueCamera),
         camera_from_world: &Pose,
-        params: &RenderParams,
-        noise_index: u64,
+        (params, noise_index): (&RenderParams, u64),
+        cache: &mut RadianceCache,
     ) -> Delivery {
         let active: Vec<&Fault> = self.active(frame).collect();
         if active.is_empty() {
-            return Delivery::Frame(render(world, camera, camera_from_world, params, noise_index));
+            return Delivery::Frame(cache.render(world, camera, camera_from_world, params, noise_index));
         }
         if active.iter().any(|f| f.kind == FaultKind::DropFrames) {
             return Delivery::Dropped;

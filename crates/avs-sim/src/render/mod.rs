@@ -112,6 +112,66 @@ pub fn render(
     sensor::expose(radiance, camera, params, frame_index)
 }
 
+/// Renders one camera's frames in a world, tracing the scene again only when the pose or
+/// the parameters change: a camera that holds still (a loop that commands no motion)
+/// costs only the sensor, and every frame is the one [`render`] gives for its index.
+///
+/// ```
+/// use avs_sim::{render, render::RadianceCache, scenario::Scenario, RenderParams, TrueCamera};
+///
+/// let world = Scenario::load("default")?.world()?;
+/// let camera = TrueCamera::new(160, 120, [200.0, 0.0, 200.0, 80.0, 60.0]);
+/// let params = RenderParams { noise_sigma: 2.0, ..RenderParams::default() };
+/// let pose = world.desired_from_world;
+/// let mut cache = RadianceCache::default();
+/// let first = cache.render(&world, &camera, &pose, &params, 3);
+/// let again = cache.render(&world, &camera, &pose, &params, 4);
+/// assert_eq!(first, render(&world, &camera, &pose, &params, 3));
+/// assert_eq!(again, render(&world, &camera, &pose, &params, 4));
+/// assert_eq!(cache.traced(), 1, "the second frame reused the radiance");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Default)]
+pub struct RadianceCache {
+    /// The last pose and parameters traced, and their radiance.
+    last: Option<(Pose, RenderParams, Vec<f32>)>,
+    /// How many frames were traced.
+    traced: usize,
+}
+
+impl RadianceCache {
+    /// The frame [`render`] gives, for the world and camera this cache is used with.
+    pub fn render(
+        &mut self,
+        world: &World,
+        camera: &TrueCamera,
+        camera_from_world: &Pose,
+        params: &RenderParams,
+        frame_index: u64,
+    ) -> GrayImage {
+        let radiance = match &self.last {
+            Some((pose, p, radiance)) if pose == camera_from_world && p == params => radiance.clone(),
+            _ => {
+                let radiance = raster::radiance(world, camera, camera_from_world, params);
+                self.last = Some((*camera_from_world, *params, radiance.clone()));
+                self.traced += 1;
+                radiance
+            }
+        };
+        sensor::expose(radiance, camera, params, frame_index)
+    }
+
+    /// Forget the last radiance (the world or the camera changed).
+    pub fn clear(&mut self) {
+        self.last = None;
+    }
+
+    /// How many frames were traced (the others reused the radiance).
+    pub fn traced(&self) -> usize {
+        self.traced
+    }
+}
+
 /// Render frames of a still camera, one per noise realization in `frame_indices`: the
 /// scene is traced once and only the sensor acts per frame (each frame is the one
 /// [`render`] gives for its index).
