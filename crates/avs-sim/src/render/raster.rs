@@ -324,6 +324,21 @@ impl<'a> Scene<'a> {
         self.prepared[s].surface.albedo_as(over, s1, s2)
     }
 
+    /// [`Scene::albedo_on`] at each of the positions `us`, `vs` (at most
+    /// [`SAMPLE_BATCH`]; the same bits): the local coordinates in one pass, the look-ups in
+    /// another, so that the divisions of independent rays overlap.
+    #[inline]
+    fn albedos_on(&self, s: usize, over: Over, us: &[f64], vs: &[f64], out: &mut [Albedo]) {
+        let mut local = [[0.0; 2]; SAMPLE_BATCH];
+        for ((l, &u), &v) in local.iter_mut().zip(us).zip(vs) {
+            *l = self.local_on(s, u, v);
+        }
+        let surface = self.prepared[s].surface;
+        for (a, l) in out.iter_mut().zip(&local) {
+            *a = surface.albedo_as(over, l[0], l[1]);
+        }
+    }
+
     /// What surface `s` shows through the pixel rectangle `[u0, u1] x [v0, v1]`, for a
     /// rectangle inside a block pinned to `s` ([`Scene::pin`]): its footprint is the convex
     /// quadrilateral of its corners' points on `s`, and [`Surface::over`] tells what the
@@ -558,9 +573,11 @@ impl Rooks {
         Rooks { n, stride: stride % nn }
     }
 
-    /// The mean over pixel `(c, r)` of `albedo`, from `N` samples.
+    /// The mean over pixel `(c, r)` of the albedo, from `N` samples: `albedo` fills the
+    /// albedo at each of a batch of sample positions (at most [`SAMPLE_BATCH`]), and the
+    /// batches are summed in sample order.
     #[inline]
-    fn mean_albedo(&self, c: usize, r: usize, albedo: impl Fn(f64, f64) -> Albedo) -> Albedo {
+    fn mean_albedo(&self, c: usize, r: usize, albedo: impl Fn(&[f64], &[f64], &mut [Albedo])) -> Albedo {
         let nn = self.n * self.n;
         let hash = splitmix64(((r as u64) << 32) ^ c as u64 ^ PIXEL_SALT);
         // Row `k` is `(k stride + offset) mod nn`, stepped.
@@ -568,22 +585,33 @@ impl Rooks {
         // `x / nn` is `x (1 / nn)` exactly when `nn` is a power of two (16 by default).
         let (nnf, exact_inverse) = (nn as f64, nn.is_power_of_two());
         let fraction = |x: f64| if exact_inverse { x * (1.0 / nnf) } else { x / nnf };
+        let (mut us, mut vs, mut albedos) = ([0.0; SAMPLE_BATCH], [0.0; SAMPLE_BATCH], [0.0; SAMPLE_BATCH]);
         let mut sum = 0.0f32;
-        for k in 0..nn {
-            // Two 16-bit uniform jitters in [0, 1) from one hash.
-            let h = splitmix64(hash ^ (k as u64).wrapping_mul(GOLDEN_GAMMA));
-            let (jx, jy) = ((h & 0xffff) as f64 / 65536.0, ((h >> 16) & 0xffff) as f64 / 65536.0);
-            let u = c as f64 - 0.5 + fraction(k as f64 + jx);
-            let v = r as f64 - 0.5 + fraction(row as f64 + jy);
-            sum += albedo(u, v);
-            row += self.stride;
-            if row >= nn {
-                row -= nn;
+        for first in (0..nn).step_by(SAMPLE_BATCH) {
+            let batch = SAMPLE_BATCH.min(nn - first);
+            for (b, k) in (first..first + batch).enumerate() {
+                // Two 16-bit uniform jitters in [0, 1) from one hash.
+                let h = splitmix64(hash ^ (k as u64).wrapping_mul(GOLDEN_GAMMA));
+                let (jx, jy) = ((h & 0xffff) as f64 / 65536.0, ((h >> 16) & 0xffff) as f64 / 65536.0);
+                us[b] = c as f64 - 0.5 + fraction(k as f64 + jx);
+                vs[b] = r as f64 - 0.5 + fraction(row as f64 + jy);
+                row += self.stride;
+                if row >= nn {
+                    row -= nn;
+                }
+            }
+            albedo(&us[..batch], &vs[..batch], &mut albedos[..batch]);
+            for a in &albedos[..batch] {
+                sum += a;
             }
         }
         sum / nn as f32
     }
 }
+
+/// Most anti-aliasing samples whose positions are drawn before their albedo is looked up
+/// ([`Rooks::mean_albedo`]): independent look-ups in a row overlap in the processor.
+const SAMPLE_BATCH: usize = 16;
 
 /// One band of `TILE` rows (fewer at the bottom), rendered tile by tile.
 ///
@@ -685,11 +713,14 @@ impl<'a> Band<'a> {
                     _ if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 => a.0,
                     Pin::On(s) => {
                         let over = squares[(j - y0) / SUB_BLOCK][(c - x0) / SUB_BLOCK];
-                        self.rooks.mean_albedo(c, r, |u, v| self.scene.albedo_on(s, over, u, v))
+                        self.rooks
+                            .mean_albedo(c, r, |us, vs, out| self.scene.albedos_on(s, over, us, vs, out))
                     }
-                    Pin::Mixed => self
-                        .rooks
-                        .mean_albedo(c, r, |u, v| self.scene.sample_among(u, v, &self.in_block).albedo),
+                    Pin::Mixed => self.rooks.mean_albedo(c, r, |us, vs, out| {
+                        for ((a, &u), &v) in out.iter_mut().zip(us).zip(vs) {
+                            *a = self.scene.sample_among(u, v, &self.in_block).albedo;
+                        }
+                    }),
                 };
                 rows[j * self.w + c] = albedo * illum;
             }
