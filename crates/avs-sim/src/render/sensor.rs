@@ -32,31 +32,43 @@ pub fn expose(mut radiance: Vec<f32>, camera: &TrueCamera, params: &RenderParams
     let noisy = params.noise_sigma > 0.0 || params.shot_noise > 0.0;
     let variance_floor = params.noise_sigma * params.noise_sigma;
     let mut out = vec![0u8; w * h];
-    out.par_chunks_mut(w).enumerate().for_each(|(r, row)| {
-        // One generator per row and frame: deterministic whatever the thread schedule.
-        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(
-            params.seed ^ frame_index.wrapping_mul(crate::hash::GOLDEN_GAMMA) ^ ((r as u64) << 40),
-        );
-        let dy2 = (r as f64 - cy).powi(2);
-        for (c, px) in row.iter_mut().enumerate() {
-            let mut value = radiance[r * w + c] as f64 * FULL_SCALE;
-            if k_vig > 0.0 {
-                let r2 = ((c as f64 - cx).powi(2) + dy2) / r_max2;
-                value /= (1.0 + k_vig * r2).powi(2);
+    // Per thread, the row's signal and its noise's deviation.
+    let scratch = || (vec![0.0; w], vec![0.0; w]);
+    out.par_chunks_mut(w)
+        .enumerate()
+        .for_each_init(scratch, |(values, deviations), (r, row)| {
+            // One generator per row and frame: deterministic whatever the thread schedule.
+            let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(
+                params.seed ^ frame_index.wrapping_mul(crate::hash::GOLDEN_GAMMA) ^ ((r as u64) << 40),
+            );
+            let dy2 = (r as f64 - cy).powi(2);
+            // The signal and its noise's deviation for the whole row first (no dependence
+            // between pixels, so the divisions and roots overlap), then the noise draws, which
+            // follow one generator.
+            for (c, value) in values.iter_mut().enumerate() {
+                *value = radiance[r * w + c] as f64 * FULL_SCALE;
+                if k_vig > 0.0 {
+                    let r2 = ((c as f64 - cx).powi(2) + dy2) / r_max2;
+                    *value /= (1.0 + k_vig * r2).powi(2);
+                }
+                *value = *value * params.gain + params.offset;
             }
-            value = value * params.gain + params.offset;
-            if noisy {
-                let sd = if params.shot_noise > 0.0 {
-                    (variance_floor + params.shot_noise * value.max(0.0)).sqrt()
-                } else {
-                    params.noise_sigma
-                };
-                let z: f64 = StandardNormal.sample(&mut rng);
-                value += sd * z;
+            if params.shot_noise > 0.0 {
+                for (sd, value) in deviations.iter_mut().zip(values.iter()) {
+                    *sd = (variance_floor + params.shot_noise * value.max(0.0)).sqrt();
+                }
+            } else {
+                deviations.fill(params.noise_sigma);
             }
-            *px = quantize(value);
-        }
-    });
+            for ((px, value), sd) in row.iter_mut().zip(values.iter()).zip(deviations.iter()) {
+                let mut value = *value;
+                if noisy {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    value += sd * z;
+                }
+                *px = quantize(value);
+            }
+        });
     GrayImage::from_raw(w as u32, h as u32, out).expect("buffer has width * height bytes")
 }
 
