@@ -727,6 +727,29 @@ impl<'a> Band<'a> {
         }
     }
 
+    /// What each square of the block of columns `x0..x1` and band rows `y0..y1` shows, if
+    /// the block is pinned to one surface ([`Scene::over_on`]; else `Over::All`): a square
+    /// of one albedo needs no look-up at its corners, one clear of distractors looks at the
+    /// pattern alone.
+    fn squares(&self, (x0, x1, y0, y1): Rect, pin: Pin) -> Squares {
+        let mut squares = [[Over::All; SUBS]; SUBS];
+        let Pin::On(s) = pin else {
+            return squares;
+        };
+        let corner = |i: usize, j: usize| (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
+        for (b, row) in squares.iter_mut().enumerate() {
+            for (a, square) in row.iter_mut().enumerate() {
+                let (i0, j0) = (x0 + a * SUB_BLOCK, y0 + b * SUB_BLOCK);
+                if i0 < x1 && j0 < y1 {
+                    let (i1, j1) = ((i0 + SUB_BLOCK).min(x1), (j0 + SUB_BLOCK).min(y1));
+                    let ((u0, v0), (u1, v1)) = (corner(i0, j0), corner(i1, j1));
+                    *square = self.scene.over_on(s, (u0, u1, v0, v1));
+                }
+            }
+        }
+        squares
+    }
+
     /// Fill the corners of the block of columns `x0..x1` and band rows `y0..y1` (corners
     /// `x0..=x1`, `y0..=y1`, less those its left and upper neighbours filled), and say what
     /// the block sees ([`Scene::pin`]): a uniform block's corners are its one albedo at its
@@ -762,21 +785,7 @@ impl<'a> Band<'a> {
             _ => None,
         };
         self.patched += patch.is_some() as usize;
-        // What each square of a block pinned to one surface shows: a square of one albedo
-        // needs no look-up at its corners, one clear of distractors looks at the pattern.
-        let mut squares = [[Over::All; SUBS]; SUBS];
-        if let Pin::On(s) = pin {
-            for (b, row) in squares.iter_mut().enumerate() {
-                for (a, square) in row.iter_mut().enumerate() {
-                    let (i0, j0) = (x0 + a * SUB_BLOCK, y0 + b * SUB_BLOCK);
-                    if i0 < x1 && j0 < y1 {
-                        let (i1, j1) = ((i0 + SUB_BLOCK).min(x1), (j0 + SUB_BLOCK).min(y1));
-                        let ((su0, sv0), (su1, sv1)) = (corner(i0, j0), corner(i1, j1));
-                        *square = self.scene.over_on(s, (su0, su1, sv0, sv1));
-                    }
-                }
-            }
-        }
+        let squares = self.squares((x0, x1, y0, y1), pin);
         // The square a corner lies in (on a shared side, the later one: its closed
         // footprint holds the corner too).
         let square_of =
