@@ -50,7 +50,7 @@ fn bench_render(c: &mut Criterion) {
     });
     let radiance = avs_sim::render::raster::radiance(&world, &camera, &start, &params);
     stages.bench_function("sensor/blur+noise", |b| {
-        b.iter(|| avs_sim::render::sensor::expose(radiance.clone(), &camera, &params, 0))
+        b.iter(|| avs_sim::render::sensor::expose(&radiance, &camera, &params, 0))
     });
     stages.finish();
 }

@@ -83,7 +83,7 @@ pub fn render_motion_blurred(
     }
     let n = camera_from_world_path.len().max(1) as f32;
     sum.iter_mut().for_each(|s| *s /= n);
-    sensor::expose(sum, camera, params, frame_index)
+    sensor::expose(&sum, camera, params, frame_index)
 }
 
 /// Render one frame (`frame_index` selects the noise realization).
@@ -109,7 +109,7 @@ pub fn render(
     frame_index: u64,
 ) -> GrayImage {
     let radiance = raster::radiance(world, camera, camera_from_world, params);
-    sensor::expose(radiance, camera, params, frame_index)
+    sensor::expose(&radiance, camera, params, frame_index)
 }
 
 /// Renders one camera's frames in a world, tracing the scene again only when the pose or
@@ -149,13 +149,12 @@ impl RadianceCache {
         params: &RenderParams,
         frame_index: u64,
     ) -> GrayImage {
-        let radiance = match &self.last {
-            Some((pose, p, radiance)) if pose == camera_from_world && p == params => radiance.clone(),
-            _ => {
-                let radiance = raster::radiance(world, camera, camera_from_world, params);
-                self.last = Some((*camera_from_world, *params, radiance.clone()));
+        let radiance = match &mut self.last {
+            Some((pose, p, radiance)) if pose == camera_from_world && p == params => radiance,
+            last => {
                 self.traced += 1;
-                radiance
+                let radiance = raster::radiance(world, camera, camera_from_world, params);
+                &last.insert((*camera_from_world, *params, radiance)).2
             }
         };
         sensor::expose(radiance, camera, params, frame_index)
@@ -199,6 +198,6 @@ pub fn render_still(
     let radiance = raster::radiance(world, camera, camera_from_world, params);
     frame_indices
         .iter()
-        .map(|&k| sensor::expose(radiance.clone(), camera, params, k))
+        .map(|&k| sensor::expose(&radiance, camera, params, k))
         .collect()
 }

@@ -15,11 +15,9 @@ const MAX_VIGNETTING: f64 = 0.95;
 const KERNEL_RADIUS_SIGMAS: f64 = 3.0;
 
 /// Turn radiance (`[0, 1]` units, row-major) into an 8-bit image.
-pub fn expose(mut radiance: Vec<f32>, camera: &TrueCamera, params: &RenderParams, frame_index: u64) -> GrayImage {
+pub fn expose(radiance: &[f32], camera: &TrueCamera, params: &RenderParams, frame_index: u64) -> GrayImage {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    if params.blur_sigma_px > 0.0 {
-        gaussian_blur(&mut radiance, w, h, params.blur_sigma_px);
-    }
+    let blur = (params.blur_sigma_px > 0.0).then(|| Blur::across_rows(radiance, w, params.blur_sigma_px));
     // Vignetting about the image centre: 1 / (1 + k r^2)^2 with r = 1 at the corners,
     // k chosen so the corners lose the fraction `vignetting`.
     let k_vig = if params.vignetting > 0.0 {
@@ -32,11 +30,18 @@ pub fn expose(mut radiance: Vec<f32>, camera: &TrueCamera, params: &RenderParams
     let noisy = params.noise_sigma > 0.0 || params.shot_noise > 0.0;
     let variance_floor = params.noise_sigma * params.noise_sigma;
     let mut out = vec![0u8; w * h];
-    // Per thread, the row's signal and its noise's deviation.
-    let scratch = || (vec![0.0; w], vec![0.0; w]);
+    // Per thread, the row's blurred radiance, signal and noise deviation.
+    let scratch = || (vec![0f32; w], vec![0.0; w], vec![0.0; w]);
     out.par_chunks_mut(w)
         .enumerate()
-        .for_each_init(scratch, |(values, deviations), (r, row)| {
+        .for_each_init(scratch, |(blurred, values, deviations), (r, row)| {
+            let radiance = match &blur {
+                Some(blur) => {
+                    blur.down_columns(r, h, blurred);
+                    &blurred[..]
+                }
+                None => &radiance[r * w..(r + 1) * w],
+            };
             // One generator per row and frame: deterministic whatever the thread schedule.
             let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(
                 params.seed ^ frame_index.wrapping_mul(crate::hash::GOLDEN_GAMMA) ^ ((r as u64) << 40),
@@ -46,7 +51,7 @@ pub fn expose(mut radiance: Vec<f32>, camera: &TrueCamera, params: &RenderParams
             // between pixels, so the divisions and roots overlap), then the noise draws, which
             // follow one generator.
             for (c, value) in values.iter_mut().enumerate() {
-                *value = radiance[r * w + c] as f64 * FULL_SCALE;
+                *value = radiance[c] as f64 * FULL_SCALE;
                 if k_vig > 0.0 {
                     let r2 = ((c as f64 - cx).powi(2) + dy2) / r_max2;
                     *value /= (1.0 + k_vig * r2).powi(2);
@@ -80,30 +85,53 @@ fn quantize(value: f64) -> u8 {
     (value.clamp(0.0, FULL_SCALE) + 0.5) as u8
 }
 
-/// Separable Gaussian blur in place, kernel radius `ceil(3 sigma)`, edges clamped.
-fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
-    let radius = (KERNEL_RADIUS_SIGMAS * sigma).ceil() as usize;
-    let mut kernel: Vec<f32> = (0..=2 * radius)
-        .map(|i| {
-            let d = i as f64 - radius as f64;
-            (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
-        })
-        .collect();
-    let sum: f32 = kernel.iter().sum();
-    kernel.iter_mut().for_each(|k| *k /= sum);
-    let mut tmp = vec![0f32; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
-        blur_row(&img[r * w..(r + 1) * w], &kernel, radius, out);
-    });
-    img.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
-        out.iter_mut().for_each(|o| *o = 0.0);
-        for (k, &kv) in kernel.iter().enumerate() {
-            let src = (r + k).saturating_sub(radius).min(h - 1);
-            for (o, &x) in out.iter_mut().zip(&tmp[src * w..(src + 1) * w]) {
+/// A separable Gaussian blur, kernel radius `ceil(3 sigma)`, edges clamped: the pass along
+/// the rows over the whole image, the pass down the columns one output row at a time (so
+/// the sensor blurs each row where it uses it, and no second image is made).
+struct Blur {
+    kernel: Vec<f32>,
+    radius: usize,
+    /// The image blurred along its rows.
+    across: Vec<f32>,
+    w: usize,
+}
+
+impl Blur {
+    /// The kernel for `sigma`, and `img` (`w` wide) blurred along its rows.
+    fn across_rows(img: &[f32], w: usize, sigma: f64) -> Blur {
+        let radius = (KERNEL_RADIUS_SIGMAS * sigma).ceil() as usize;
+        let mut kernel: Vec<f32> = (0..=2 * radius)
+            .map(|i| {
+                let d = i as f64 - radius as f64;
+                (-(d * d) / (2.0 * sigma * sigma)).exp() as f32
+            })
+            .collect();
+        let sum: f32 = kernel.iter().sum();
+        kernel.iter_mut().for_each(|k| *k /= sum);
+        let mut across = vec![0f32; img.len()];
+        across.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
+            blur_row(&img[r * w..(r + 1) * w], &kernel, radius, out);
+        });
+        Blur {
+            kernel,
+            radius,
+            across,
+            w,
+        }
+    }
+
+    /// Output row `r` of an image `h` high: the rows blurred across, summed down the
+    /// columns tap by tap (a loop the compiler vectorizes).
+    fn down_columns(&self, r: usize, h: usize, out: &mut [f32]) {
+        let w = self.w;
+        out.fill(0.0);
+        for (k, &kv) in self.kernel.iter().enumerate() {
+            let src = (r + k).saturating_sub(self.radius).min(h - 1);
+            for (o, &x) in out.iter_mut().zip(&self.across[src * w..(src + 1) * w]) {
                 *o += kv * x;
             }
         }
-    });
+    }
 }
 
 /// One row of the horizontal pass: `out[c] = sum_k kernel[k] src[clamp(c + k - radius)]`,
