@@ -131,12 +131,17 @@ fn keeps_mode(result: &FrameResult, last: Option<Mode>) -> bool {
     )
 }
 
-/// How good a frame's `R_bar` is: none 0, by mode (c) 1, by mode (a) or (b) 2.
+/// How good a frame's `R_bar` is ([`rank`]).
 fn mode_rank(result: &FrameResult) -> u8 {
-    match result.estimate.as_ref().map(|e| e.mode) {
-        Err(_) => 0,
-        Ok(Mode::Single) => 1,
-        Ok(Mode::Paper | Mode::Plane) => 2,
+    rank(result.estimate.as_ref().ok().map(|e| e.mode))
+}
+
+/// How good an `R_bar` by `mode` is: none 0, by mode (c) 1, by mode (a) or (b) 2.
+fn rank(mode: Option<Mode>) -> u8 {
+    match mode {
+        None => 0,
+        Some(Mode::Single) => 1,
+        Some(Mode::Paper | Mode::Plane) => 2,
     }
 }
 
@@ -293,14 +298,12 @@ impl Estimator {
     /// it was launched on and let them replace the tracked ones unless theirs is a worse
     /// mode.
     fn join_due_detection(&mut self) {
-        let Some(pending) = self.pending.as_mut() else {
+        if let Some(pending) = self.pending.as_mut() {
+            pending.frames_left = pending.frames_left.saturating_sub(1);
+        }
+        let Some(pending) = self.pending.take_if(|p| p.frames_left == 0) else {
             return;
         };
-        pending.frames_left = pending.frames_left.saturating_sub(1);
-        if pending.frames_left > 0 {
-            return;
-        }
-        let pending = self.pending.take().expect("pending");
         let Some(found) = pending.found.wait() else {
             return;
         };
@@ -329,10 +332,9 @@ impl Estimator {
             (Some(before), Some(found)) => Some(if before.1 <= age { before } else { found }),
             (before, found) => before.or(found),
         };
-        let worse = tracked.as_ref().is_some_and(|t| {
-            let rank = |m: Mode| if m == Mode::Single { 1 } else { 2 };
-            mode_rank(&detected) < rank(t.mode)
-        });
+        let worse = tracked
+            .as_ref()
+            .is_some_and(|t| mode_rank(&detected) < rank(Some(t.mode)));
         if worse || self.last.is_none() {
             self.last = tracked;
         }
