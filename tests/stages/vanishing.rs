@@ -411,14 +411,9 @@ impl Approach {
         };
         let desired = render(&world, &camera, &world.desired_from_world, &render_params, 1000);
         let model = prior();
-        let p_star = fiducial::teach(&desired, &model, None, &fiducial::Params::default())
-            .unwrap()
-            .points;
-        let reference = Reference::from_image(&desired, Some(p_star.into()), &Params::default()).unwrap();
-        let mut tracker = fiducial::Tracker::new(
-            fiducial::teach(&desired, &model, None, &fiducial::Params::default()).unwrap(),
-            fiducial::Params::default(),
-        );
+        let taught = fiducial::teach(&desired, &model, None, &fiducial::Params::default()).unwrap();
+        let reference = Reference::from_image(&desired, Some(taught.points.into()), &Params::default()).unwrap();
+        let mut tracker = fiducial::Tracker::new(taught, fiducial::Params::default());
         let frames = path
             .iter()
             .enumerate()
