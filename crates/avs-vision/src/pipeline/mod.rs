@@ -27,7 +27,7 @@ pub mod record;
 pub use mean::{mean_frame, MeanFrameError};
 
 use crate::fiducial::{self, Observation, TargetError, TargetModel, TargetPrior, Tracker};
-use crate::vanishing::{self, Estimator, FrameResult, Reference, TargetPlane, VanishingError};
+use crate::vanishing::{self, Estimator, FrameResult, Need, Reference, TargetPlane, VanishingError};
 use avs_core::geometry::PixelPoint;
 use avs_core::signals::{self, Signals};
 use image::GrayImage;
@@ -304,9 +304,12 @@ impl Pipeline {
         let g_n = points.map(|p| signals::fit_homography(&self.desired, &p, self.params.signals.refine_iterations));
         let mut signals_ms = ms(t);
         let t = Instant::now();
+        // Without the four points the frame's signals cannot be valid: its vanishing
+        // points are not waited for.
+        let need = if points.is_some() { Need::Now } else { Need::Later };
         let vanishing = self.estimator.as_mut().map(|e| {
             let g = g_n.as_ref().and_then(|g| g.as_ref().ok());
-            e.process_with_homography(frame, g)
+            e.process_with_homography(frame, g, need)
         });
         times.vanishing = vanishing.as_ref().map(|_| ms(t));
         let t = Instant::now();

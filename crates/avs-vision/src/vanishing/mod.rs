@@ -38,6 +38,7 @@ pub use families::{Family, VanishingPoint};
 pub use rotation::{RotationError, RotationSurrogate};
 pub use segments::Segment;
 pub use track::Estimator;
+pub(crate) use track::Need;
 
 use crate::bridge::CvError;
 use avs_core::geometry::conic::parallelogram_vanishing_line;

@@ -25,7 +25,9 @@
 //! and are tracked into that frame like the last frame's. The join is at a fixed frame,
 //! waiting for the thread if it is not done, so a sequence gives the same results however
 //! the threads are timed. A frame with no family left to track (the first, or after a
-//! loss) is detected in the frame: answered late rather than not at all. With
+//! loss) is detected in the frame: answered late rather than not at all; but not one whose
+//! target points are not all measured (the pipeline says so: its signals cannot be valid,
+//! so nothing waits for its `R_bar`), which launches its detection beside. With
 //! `beside_when_lost` it waits for the detection beside too (the loop holds it), except
 //! while tracking is failing (since a frame waited, none was answered by tracking alone:
 //! blur or fast motion, where each frame needs its own detection), so the loop holds one
@@ -39,6 +41,18 @@ use avs_core::geometry::homography::{self, apply};
 use avs_core::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
 use std::sync::{Arc, Condvar, Mutex};
+
+/// Whether a frame's `R_bar` is needed now ([`Estimator::process_with_homography`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Need {
+    /// It is answered as the stage's parameters say.
+    Now,
+    /// Nothing can use it now (the frame's target points are not all measured, so its
+    /// signals cannot be valid): with detections beside the control path, a frame with
+    /// no family left to track starts a detection beside it and is not detected in the
+    /// frame, so that the families are there to be tracked when the target is back.
+    Later,
+}
 
 /// Labelled families of the last frame.
 #[derive(Debug, Clone)]
@@ -176,12 +190,13 @@ impl Estimator {
     /// measured (mode (b) and the in-plane labels need it).
     pub fn process(&mut self, image: &GrayImage, target: Option<&[PixelPoint; 4]>) -> FrameResult {
         let g_px = self.target_homography(target);
-        self.process_with_homography(image, g_px.as_ref())
+        self.process_with_homography(image, g_px.as_ref(), Need::Now)
     }
 
     /// [`Self::process`] with the target's desired-to-current homography `G_n` (pixels,
-    /// `g33 = 1`) already fitted, as the per-frame pipeline does (one fit for both stages).
-    pub(crate) fn process_with_homography(&mut self, image: &GrayImage, g_n: Option<&Mat3>) -> FrameResult {
+    /// `g33 = 1`) already fitted, as the per-frame pipeline does (one fit for both stages),
+    /// and whether the frame's `R_bar` is needed now.
+    pub(crate) fn process_with_homography(&mut self, image: &GrayImage, g_n: Option<&Mat3>, need: Need) -> FrameResult {
         if let Err(e) = check_image(image, Some(self.reference.size)) {
             return self.failed(e);
         }
@@ -192,7 +207,7 @@ impl Estimator {
             .filter(|(_, age)| *age <= self.params.prior_max_age);
         let g_px = g_n.filter(|g| g.iter().all(|x| x.is_finite())).copied();
         if self.params.detect_beside > 0 {
-            return self.process_detecting_beside(image, g_px);
+            return self.process_detecting_beside(image, g_px, need);
         }
         // Every family tracked: done. Some lost: detect again (families that came back
         // into view are found), falling back on the partly tracked frame if that fails.
@@ -231,8 +246,9 @@ impl Estimator {
 
     /// [`Self::process_with_homography`] with detections beside the control path (the
     /// module documentation): the same choices, but a frame that needs a detection launches
-    /// one and is answered from tracking.
-    fn process_detecting_beside(&mut self, image: &GrayImage, g_px: Option<Mat3>) -> FrameResult {
+    /// one and is answered from tracking; one whose `R_bar` is not needed now is never
+    /// detected in the frame.
+    fn process_detecting_beside(&mut self, image: &GrayImage, g_px: Option<Mat3>, need: Need) -> FrameResult {
         self.join_due_detection();
         let due = self.params.redetect_every > 0 && self.tracked_frames + 1 >= self.params.redetect_every;
         let last_mode = self.last.as_ref().map(|t| t.mode);
@@ -247,7 +263,7 @@ impl Estimator {
             // again since a frame waited (the families a detection found could not be
             // followed into the next frame: fast motion, blur), or the loop would wait
             // frame after frame.
-            None if !self.params.beside_when_lost || self.struggling => {
+            None if need == Need::Now && (!self.params.beside_when_lost || self.struggling) => {
                 self.pending = None;
                 self.tracked_frames = 0;
                 return self.detect(image, g_px.as_ref());
@@ -261,7 +277,9 @@ impl Estimator {
         match tracked {
             Some((result, _)) => result,
             None => {
-                self.struggling = true;
+                // A frame that needed its `R_bar` waited for it; one that did not says
+                // nothing of how tracking fares.
+                self.struggling |= need == Need::Now;
                 let frames_left = self.pending.as_ref().map_or(0, |p| p.frames_left);
                 self.failed(VanishingError::Detecting { frames_left })
             }
