@@ -391,7 +391,8 @@ fn an_occluded_family_is_reported_lost_and_gives_no_r_bar() {
 }
 
 /// A 60-frame approach from a random pose to the desired one (noise 1, blur 0.5 px): the
-/// reference, and per frame the image, the tracked target points and the true `theta`.
+/// desired image and the reference taught from it, and per frame the image, the tracked
+/// target points and the true `theta`.
 struct Approach {
     desired: image::GrayImage,
     reference: Reference,
@@ -808,49 +809,67 @@ fn a_family_lost_by_the_tracker_waits_for_the_periodic_detection() {
 /// (a uniform box over the plate): those frames cannot give valid signals, so their
 /// vanishing points are not waited for. Each is tracked or launches a detection beside the
 /// control path, never one in the frame (the first frame, with nothing to track, would be
-/// detected in it if its `R_bar` were needed); from the first frame with the target back,
-/// every frame has `R_bar` within 0.1 degree.
+/// detected in it if its `R_bar` were needed). From the first frame with the target back,
+/// every frame has `R_bar` within 0.1 degree; waiting for detections when lost
+/// (`beside_when_lost`), that first frame waits too (the frames before it did not wait,
+/// so tracking is not failing), and every frame after it has `R_bar`.
 #[test]
 fn a_frame_without_the_target_does_not_wait_for_its_vanishing_points() {
     let approach = Approach::new();
-    let (mut pipeline, _) = Pipeline::teach(&approach.desired, &prior(), None, PipelineParams::default()).unwrap();
     let hidden = 6;
-    let mut worst = 0.0f64;
-    for (k, (image, points, theta)) in approach.frames.iter().enumerate() {
-        let mut frame = image.clone();
-        if k < hidden {
-            paint_out(&mut frame, points);
-        }
-        let out = pipeline.process(&frame);
-        let vanishing = out.vanishing.expect("the desired image gave a reference");
-        if k < hidden {
-            assert!(out.observation.is_err(), "frame {k}: the target is painted out");
-            assert!(
-                vanishing.tracked || matches!(vanishing.estimate, Err(VanishingError::Detecting { .. })),
-                "frame {k}: detected in the frame ({:?})",
-                vanishing.estimate.map(|e| e.mode)
+    for beside_when_lost in [false, true] {
+        let mut params = PipelineParams::default();
+        params.vanishing.beside_when_lost = beside_when_lost;
+        let (mut pipeline, _) = Pipeline::teach(&approach.desired, &prior(), None, params).unwrap();
+        let first_answered = if beside_when_lost { hidden + 1 } else { hidden };
+        let mut worst = 0.0f64;
+        for (k, (image, points, theta)) in approach.frames.iter().enumerate() {
+            let mut frame = image.clone();
+            if k < hidden {
+                paint_out(&mut frame, points);
+            }
+            let out = pipeline.process(&frame);
+            assert_eq!(
+                out.observation.is_err(),
+                k < hidden,
+                "frame {k}: the target is painted out of {hidden}"
             );
-        } else {
-            let estimate = vanishing.estimate.unwrap_or_else(|e| panic!("frame {k}: {e}"));
-            worst = worst.max((estimate.rotation.theta_bar - theta).abs().to_degrees());
+            let vanishing = out.vanishing.expect("the desired image gave a reference");
+            if k < first_answered {
+                assert!(
+                    vanishing.tracked || matches!(vanishing.estimate, Err(VanishingError::Detecting { .. })),
+                    "frame {k}: detected in the frame ({:?})",
+                    vanishing.estimate.map(|e| e.mode)
+                );
+            } else {
+                let estimate = vanishing.estimate.unwrap_or_else(|e| panic!("frame {k}: {e}"));
+                worst = worst.max((estimate.rotation.theta_bar - theta).abs().to_degrees());
+            }
         }
+        println!(
+            "target back at frame {hidden} (waiting when lost: {beside_when_lost}): worst theta error {worst:.4} deg"
+        );
+        assert!(worst <= 0.1, "worst theta error {worst} deg");
     }
-    println!("target back at frame {hidden}: worst theta error {worst:.4} deg after it");
-    assert!(worst <= 0.1, "worst theta error {worst} deg");
 }
 
-/// Paint a uniform box over the target's four points and 30 px around them.
+/// The gray painted over the target by [`paint_out`].
+const PAINT_GRAY: u8 = 128;
+/// How far around the target's points [`paint_out`] paints, px.
+const PAINT_MARGIN_PX: f64 = 30.0;
+
+/// Paint [`PAINT_GRAY`] over the target's four points and [`PAINT_MARGIN_PX`] around them.
 fn paint_out(image: &mut image::GrayImage, points: &[avs_core::geometry::PixelPoint; 4]) {
-    let margin = 30.0;
-    let (u0, u1) = points
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.u), b.max(p.u)));
-    let (v0, v1) = points
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.v), b.max(p.v)));
-    for y in (v0 - margin).max(0.0) as u32..((v1 + margin) as u32).min(image.height()) {
-        for x in (u0 - margin).max(0.0) as u32..((u1 + margin) as u32).min(image.width()) {
-            image.put_pixel(x, y, image::Luma([128]));
+    let span = |coordinate: fn(&avs_core::geometry::PixelPoint) -> f64, size: u32| {
+        let (lo, hi) = points
+            .iter()
+            .map(coordinate)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+        (lo - PAINT_MARGIN_PX).max(0.0) as u32..((hi + PAINT_MARGIN_PX) as u32).min(size)
+    };
+    for y in span(|p| p.v, image.height()) {
+        for x in span(|p| p.u, image.width()) {
+            image.put_pixel(x, y, image::Luma([PAINT_GRAY]));
         }
     }
 }

@@ -120,9 +120,10 @@ pub struct Params {
     /// frame is detected on the spot, and waits for it).
     pub detect_beside: usize,
     /// Tracking, with `detect_beside > 0`: whether a frame with no family left to track
-    /// waits for the detection beside the control path too (held: no frame costs a
-    /// detection), rather than being detected in the frame (answered late rather than not
-    /// at all, the better choice when a detection fits in the frame period).
+    /// (and its four target points measured) waits for the detection beside the control
+    /// path too (held: no frame costs a detection), rather than being detected in the
+    /// frame (answered late rather than not at all, the better choice when a detection
+    /// fits in the frame period). A frame without its four points never waits.
     pub beside_when_lost: bool,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).

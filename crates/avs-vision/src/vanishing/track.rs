@@ -25,10 +25,11 @@
 //! and are tracked into that frame like the last frame's. The join is at a fixed frame,
 //! waiting for the thread if it is not done, so a sequence gives the same results however
 //! the threads are timed. A frame with no family left to track (the first, or after a
-//! loss) is detected in the frame: answered late rather than not at all; but not one whose
-//! target points are not all measured (the pipeline says so: its signals cannot be valid,
-//! so nothing waits for its `R_bar`), which launches its detection beside. With
-//! `beside_when_lost` it waits for the detection beside too (the loop holds it), except
+//! loss) is detected in the frame: answered late rather than not at all. One whose target
+//! points are not all measured is not (the pipeline says so, [`Need::Later`]: its signals
+//! cannot be valid, so nothing waits for its `R_bar`); it launches its detection beside.
+//! With `beside_when_lost` a frame with nothing to track waits for the detection beside
+//! too (the loop holds it), except
 //! while tracking is failing (since a frame waited, none was answered by tracking alone:
 //! blur or fast motion, where each frame needs its own detection), so the loop holds one
 //! frame per episode, not one in two.
@@ -50,7 +51,8 @@ pub(crate) enum Need {
     /// Nothing can use it now (the frame's target points are not all measured, so its
     /// signals cannot be valid): with detections beside the control path, a frame with
     /// no family left to track starts a detection beside it and is not detected in the
-    /// frame, so that the families are there to be tracked when the target is back.
+    /// frame (its families are tracked on if they can be labelled without the target).
+    /// Only the pipeline asks for it; [`Estimator::process`] always needs `R_bar` now.
     Later,
 }
 
@@ -279,7 +281,9 @@ impl Estimator {
             None => {
                 // A frame that needed its `R_bar` waited for it; one that did not says
                 // nothing of how tracking fares.
-                self.struggling |= need == Need::Now;
+                if need == Need::Now {
+                    self.struggling = true;
+                }
                 let frames_left = self.pending.as_ref().map_or(0, |p| p.frames_left);
                 self.failed(VanishingError::Detecting { frames_left })
             }
