@@ -17,7 +17,10 @@ const KERNEL_RADIUS_SIGMAS: f64 = 3.0;
 /// Turn radiance (`[0, 1]` units, row-major) into an 8-bit image.
 pub fn expose(radiance: &[f32], camera: &TrueCamera, params: &RenderParams, frame_index: u64) -> GrayImage {
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let blur = (params.blur_sigma_px > 0.0).then(|| Blur::across_rows(radiance, w, params.blur_sigma_px));
+    // The row-blurred image is kept for the next frame of this thread: a fresh 1.2 MB
+    // buffer per frame (640x480) costs its page faults every time.
+    let blur =
+        (params.blur_sigma_px > 0.0).then(|| Blur::across_rows(radiance, w, params.blur_sigma_px, ACROSS_ROWS.take()));
     // Vignetting about the image centre: 1 / (1 + k r^2)^2 with r = 1 at the corners,
     // k chosen so the corners lose the fraction `vignetting`.
     let k_vig = if params.vignetting > 0.0 {
@@ -74,7 +77,15 @@ pub fn expose(radiance: &[f32], camera: &TrueCamera, params: &RenderParams, fram
                 *px = quantize(value);
             }
         });
+    if let Some(blur) = blur {
+        ACROSS_ROWS.set(blur.across);
+    }
     GrayImage::from_raw(w as u32, h as u32, out).expect("buffer has width * height bytes")
+}
+
+thread_local! {
+    /// The last frame's row-blurred image on this thread ([`Blur::across`]), for reuse.
+    static ACROSS_ROWS: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// The 8-bit level of `value`: clamped to `[0, 255]`, rounded half up (`floor(v + 0.5)`,
@@ -97,8 +108,9 @@ struct Blur {
 }
 
 impl Blur {
-    /// The kernel for `sigma`, and `img` (`w` wide) blurred along its rows.
-    fn across_rows(img: &[f32], w: usize, sigma: f64) -> Blur {
+    /// The kernel for `sigma`, and `img` (`w` wide) blurred along its rows into `across`
+    /// (any length: every element is written).
+    fn across_rows(img: &[f32], w: usize, sigma: f64, mut across: Vec<f32>) -> Blur {
         let radius = (KERNEL_RADIUS_SIGMAS * sigma).ceil() as usize;
         let mut kernel: Vec<f32> = (0..=2 * radius)
             .map(|i| {
@@ -108,7 +120,7 @@ impl Blur {
             .collect();
         let sum: f32 = kernel.iter().sum();
         kernel.iter_mut().for_each(|k| *k /= sum);
-        let mut across = vec![0f32; img.len()];
+        across.resize(img.len(), 0.0);
         across.par_chunks_mut(w).enumerate().for_each(|(r, out)| {
             blur_row(&img[r * w..(r + 1) * w], &kernel, radius, out);
         });
