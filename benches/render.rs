@@ -34,6 +34,22 @@ fn bench_render(c: &mut Criterion) {
     group.bench_function("640x480/initial/uneven-light", |b| {
         b.iter(|| render(&world, &camera, &start, &study_light, 0))
     });
+    // The same frames with exact-area anti-aliasing (`[render] anti_aliasing`).
+    let exact = |p: &avs_sim::RenderParams| avs_sim::RenderParams {
+        anti_aliasing: avs_sim::AntiAliasing::ExactArea,
+        ..*p
+    };
+    for (w, h) in common::SIZES {
+        let camera = common::scaled_camera(&scenario, (w, h));
+        let params = exact(&params);
+        group.bench_function(format!("{w}x{h}/initial/exact-area"), |b| {
+            b.iter(|| render(&world, &camera, &start, &params, 0))
+        });
+    }
+    let study_exact = exact(&study_light);
+    group.bench_function("640x480/initial/uneven-light/exact-area", |b| {
+        b.iter(|| render(&world, &camera, &start, &study_exact, 0))
+    });
     group.finish();
     // Stage split at 640x480, initial pose.
     let camera = scenario.true_camera();

@@ -4,7 +4,7 @@
 use avs_core::geometry::{PixelPoint, Pose, Vec3};
 use avs_sim::trajectory::viewing_pose;
 use avs_sim::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
-use avs_sim::{render, RenderParams, TrueCamera};
+use avs_sim::{render, AntiAliasing, RenderParams, TrueCamera};
 use avs_vision::fiducial::{
     detect, teach, DiskLayout, DiskPrior, LossReason, MarkerDictionary, MarkerPrior, Params, PointStatus, Polarity,
     TargetModel, TargetPrior, Tracker,
@@ -259,6 +259,7 @@ const TRACKING_RENDER: RenderParams = RenderParams {
     vignetting: 0.0,
     uneven_light: 0.0,
     seed: 0,
+    anti_aliasing: AntiAliasing::Samples,
 };
 
 /// Frames `0..=last` rendered at `pose_at(i)` with [`TRACKING_RENDER`], with their truth.
@@ -636,6 +637,7 @@ const SENSOR: RenderParams = RenderParams {
     vignetting: 0.3,
     uneven_light: 0.3,
     seed: 0,
+    anti_aliasing: AntiAliasing::Samples,
 };
 
 #[test]

@@ -16,5 +16,5 @@ pub mod world;
 
 pub use camera::TrueCamera;
 pub use oracle::{ControllerTruth, Truth};
-pub use render::{render, render_motion_blurred, render_still, RenderParams};
+pub use render::{render, render_motion_blurred, render_still, AntiAliasing, RenderParams};
 pub use world::World;

@@ -14,11 +14,14 @@
 //!    pixel; they are kept at least a few millimetres wide. The corners of an 8x8 block
 //!    proven to show one surface and one albedo (four corner rays, nothing nearer in its
 //!    frustum, no edge of texture, target or distractor in its footprint) are filled
-//!    without their rays: the image is bit for bit the one of a ray per corner.
+//!    without their rays: the image is bit for bit the one of a ray per corner. With
+//!    [`AntiAliasing::ExactArea`], a block that sees one surface gets each pixel's mean
+//!    albedo from the exact areas of its texture's pieces instead (`coverage`).
 //! 3. **Light and sensor** ([`sensor`]): smooth illumination over the world (uneven light),
 //!    gain and offset, vignetting, Gaussian PSF, Gaussian plus signal-dependent noise,
 //!    rounding to 8 bits. Deterministic for a seed and a frame index.
 
+mod coverage;
 mod light;
 pub mod raster;
 pub mod sensor;
@@ -48,6 +51,21 @@ pub struct RenderParams {
     pub uneven_light: f64,
     /// Seed of noise and light field.
     pub seed: u64,
+    /// How edge pixels of a block that sees one surface are anti-aliased.
+    pub anti_aliasing: AntiAliasing,
+}
+
+/// How the renderer anti-aliases the pixels of a block that sees one surface with edges of
+/// its texture on it (pixels where several surfaces meet always get samples).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AntiAliasing {
+    /// The n-rooks samples of each pixel whose corners disagree (`samples_per_pixel`).
+    #[default]
+    Samples,
+    /// Each pixel's mean albedo from the exact areas its texture's pieces cover in it
+    /// (ellipses flattened within 0.005 px), about a third faster on the study's frames.
+    ExactArea,
 }
 
 impl Default for RenderParams {
@@ -62,6 +80,7 @@ impl Default for RenderParams {
             vignetting: 0.0,
             uneven_light: 0.0,
             seed: 0,
+            anti_aliasing: AntiAliasing::Samples,
         }
     }
 }
@@ -153,7 +172,9 @@ impl RadianceCache {
             Some((pose, p, radiance)) if pose == camera_from_world && p == params => radiance,
             last => {
                 self.traced += 1;
-                let radiance = raster::radiance(world, camera, camera_from_world, params);
+                // The last frame's buffer, overwritten.
+                let mut radiance = last.take().map(|(_, _, buffer)| buffer).unwrap_or_default();
+                raster::radiance_into(world, camera, camera_from_world, params, &mut radiance);
                 &last.insert((*camera_from_world, *params, radiance)).2
             }
         };

@@ -7,13 +7,15 @@
 //!  block  --> what it sees (Scene::pin): the sky, one surface and one albedo (its corners
 //!             filled without rays), one surface (rays cast at it alone; each 4x4 square
 //!             of one albedo filled without look-ups, the others looking at the pattern
-//!             alone where no distractor reaches), or more (rays cast at the surfaces
-//!             that meet the block)
+//!             alone where no distractor reaches; with exact areas, each pixel's mean
+//!             albedo from its texture's pieces, super::coverage), or more (rays cast at
+//!             the surfaces that meet the block)
 //!  pixel  --> four corners agree: uniform; else n-rooks samples (Rooks)
 //! ```
 
+use super::coverage::{Block, Coverage, PlaneInCamera};
 use super::light::LightField;
-use super::RenderParams;
+use super::{AntiAliasing, RenderParams};
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
 use crate::world::{Albedo, Over, Surface, World};
 use crate::TrueCamera;
@@ -42,6 +44,8 @@ struct Prepared<'a> {
     dir: [Vec3; 2],
     /// Corners in camera coordinates, for per-tile clipping.
     corners_in_camera: [Vec3; 4],
+    /// Its plane in camera coordinates, for exact-area shading.
+    plane: PlaneInCamera,
     /// The pixel rectangle `[u0, u1] x [v0, v1]` its part beyond the near plane projects
     /// into, widened by [`BOX_MARGIN_PX`] (`None`: wholly behind it): a tile outside it
     /// cannot see the surface.
@@ -159,6 +163,10 @@ impl<'a> Scene<'a> {
                     dir: [m.transpose() * s.axes[0], m.transpose() * s.axes[1]],
                     image_box: image_box(&a, &corners_in_camera),
                     corners_in_camera,
+                    plane: PlaneInCamera {
+                        origin: camera_from_world.transform_point(&s.center),
+                        axes: s.axes.map(|e| camera_from_world.rotation * e),
+                    },
                 }
             })
             .collect();
@@ -355,6 +363,35 @@ impl<'a> Scene<'a> {
         self.prepared[s].surface.over(lo, hi)
     }
 
+    /// The block of surface `s` seen through the pixel rectangle `[u0, u1] x [v0, v1]`
+    /// (`size` pixels), for a rectangle pinned to `s` ([`Scene::pin`]): its frustum, the
+    /// bounding box of its footprint, and its largest scale, `1 / sigma_min(J)` for `J` the
+    /// metres per pixel along `u` and `v` at its corner `(u0, v0)`.
+    fn block_on(&self, s: usize, (u0, u1, v0, v1): (f64, f64, f64, f64), size: (usize, usize)) -> Block {
+        let corners = [(u0, v0), (u1, v0), (u0, v1), (u1, v1)].map(|(u, v)| self.local_on(s, u, v));
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for local in &corners {
+            for k in 0..2 {
+                lo[k] = lo[k].min(local[k]);
+                hi[k] = hi[k].max(local[k]);
+            }
+        }
+        let du = [0, 1].map(|k| (corners[1][k] - corners[0][k]) / size.0 as f64);
+        let dv = [0, 1].map(|k| (corners[2][k] - corners[0][k]) / size.1 as f64);
+        // sigma_min^2 = (t - sqrt(t^2 - 4 d^2)) / 2, with t = |J|_F^2 and d = det J.
+        let t = du[0] * du[0] + du[1] * du[1] + dv[0] * dv[0] + dv[1] * dv[1];
+        let d = du[0] * dv[1] - du[1] * dv[0];
+        let sigma_min2 = 2.0 * d * d / (t + (t * t - 4.0 * d * d).max(0.0).sqrt());
+        Block {
+            frustum: self.frustum(u0, u1, v0, v1),
+            corner: (u0, v0),
+            size,
+            lo,
+            hi,
+            px_per_m: 1.0 / sigma_min2.sqrt(),
+        }
+    }
+
     /// What is seen through the whole pixel rectangle `[u0, u1] x [v0, v1]`, as far as
     /// it can be shown cheaply.
     ///
@@ -461,14 +498,28 @@ const PIXEL_SALT: u64 = 0x05ee_d0fa_11a5;
 /// Scene radiance before the sensor: per pixel, mean albedo over the pixel times the
 /// illumination, in `[0, 1]`-ish units (row-major, `width * height`).
 pub fn radiance(world: &World, camera: &TrueCamera, camera_from_world: &Pose, params: &RenderParams) -> Vec<f32> {
+    let mut out = Vec::new();
+    radiance_into(world, camera, camera_from_world, params, &mut out);
+    out
+}
+
+/// [`radiance`] into `out`, whatever it held (a buffer reused frame after frame spares
+/// the page faults of a fresh one).
+pub fn radiance_into(
+    world: &World,
+    camera: &TrueCamera,
+    camera_from_world: &Pose,
+    params: &RenderParams,
+    out: &mut Vec<f32>,
+) {
     radiance_with(
         world,
         camera,
         camera_from_world,
         params,
         (Corners::ProveBlocks, LightAt::Patches),
-    )
-    .0
+        out,
+    );
 }
 
 /// How the corner lattice is filled.
@@ -493,12 +544,13 @@ enum LightAt {
     EachCorner,
 }
 
-/// How many blocks of a frame were filled without their corners' rays, and how many were
-/// lit by a patch.
+/// How many blocks of a frame were filled without their corners' rays, how many were lit
+/// by a patch, and how many were shaded by exact areas.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Filled {
     proven: usize,
     patched: usize,
+    exact: usize,
 }
 
 impl std::ops::Add for Filled {
@@ -507,6 +559,7 @@ impl std::ops::Add for Filled {
         Filled {
             proven: self.proven + other.proven,
             patched: self.patched + other.patched,
+            exact: self.exact + other.exact,
         }
     }
 }
@@ -519,14 +572,15 @@ fn radiance_with(
     camera_from_world: &Pose,
     params: &RenderParams,
     (corners, light_mode): (Corners, LightAt),
-) -> (Vec<f32>, Filled) {
+    out: &mut Vec<f32>,
+) -> Filled {
     let scene = Scene::new(world, camera, camera_from_world);
     let light = LightField::new(params, &scene.m, &scene.origin);
     let rooks = Rooks::new(params.samples_per_pixel);
     let (w, h) = (camera.width as usize, camera.height as usize);
-    let mut out = vec![0f32; w * h];
-    let filled = out
-        .par_chunks_mut(w * TILE)
+    // Every pixel is written below.
+    out.resize(w * h, 0.0);
+    out.par_chunks_mut(w * TILE)
         .enumerate()
         .map(|(band, rows)| {
             let mut band = Band::new(
@@ -535,18 +589,14 @@ fn radiance_with(
                 &rooks,
                 (band * TILE, rows.len() / w),
                 w,
-                corners,
+                (corners, params.anti_aliasing),
             );
             for c0 in (0..w).step_by(TILE) {
                 band.tile(c0, rows);
             }
-            Filled {
-                proven: band.proven,
-                patched: band.patched,
-            }
+            band.filled
         })
-        .reduce(Filled::default, |a, b| a + b);
-    (out, filled)
+        .reduce(Filled::default, |a, b| a + b)
 }
 
 /// The anti-aliasing pattern of an edge pixel: `N = n^2` samples, one in each of `N`
@@ -638,12 +688,18 @@ struct Band<'a> {
     corners: Vec<(Albedo, f32)>,
     /// How the corner lattice is filled.
     corner_mode: Corners,
+    /// How the pixels of blocks of one surface with edges are shaded.
+    edge_pixels: AntiAliasing,
     /// How its illumination is found.
     light_mode: LightAt,
-    /// How many blocks were proven to show one albedo (or the sky).
-    proven: usize,
-    /// How many blocks were lit by a patch.
-    patched: usize,
+    /// Exact-area shading's scratch space, and the current block's mean albedos if it
+    /// was shaded so (row-major, the block's width).
+    coverage: Coverage,
+    exact: bool,
+    exact_albedo: [Albedo; BLOCK * BLOCK],
+    /// How many blocks were proven to show one albedo (or the sky), lit by a patch, or
+    /// shaded by exact areas.
+    filled: Filled,
 }
 
 impl<'a> Band<'a> {
@@ -654,7 +710,7 @@ impl<'a> Band<'a> {
         rooks: &'a Rooks,
         (r0, th): (usize, usize),
         w: usize,
-        corner_mode: Corners,
+        (corner_mode, edge_pixels): (Corners, AntiAliasing),
     ) -> Self {
         Band {
             scene,
@@ -667,9 +723,12 @@ impl<'a> Band<'a> {
             in_block: Vec::with_capacity(scene.prepared.len()),
             corners: vec![(0.0, 1.0); (th + 1) * (w + 1)],
             corner_mode,
+            edge_pixels,
             light_mode,
-            proven: 0,
-            patched: 0,
+            coverage: Coverage::default(),
+            exact: false,
+            exact_albedo: [0.0; BLOCK * BLOCK],
+            filled: Filled::default(),
         }
     }
 
@@ -707,6 +766,7 @@ impl<'a> Band<'a> {
                 let illum = (a.1 + b.1 + cc.1 + d.1) * 0.25;
                 let r = self.r0 + j;
                 let albedo = match pin {
+                    _ if self.exact => self.exact_albedo[(j - y0) * (x1 - x0) + c - x0],
                     Pin::Sky => self.scene.sky,
                     Pin::Uniform(_, albedo) => albedo,
                     _ if self.rooks.n <= 1 => self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo,
@@ -725,6 +785,22 @@ impl<'a> Band<'a> {
                 rows[j * self.w + c] = albedo * illum;
             }
         }
+    }
+
+    /// The mean albedo of each pixel of the block of the pixel rectangle `rect` (`size`
+    /// pixels) pinned to surface `s`, by exact areas ([`super::coverage`]); `None` if its
+    /// outlines are too many or its scale is degenerate: into `exact_albedo`, row-major.
+    fn exact_albedos(&mut self, s: usize, rect: (f64, f64, f64, f64), size: (usize, usize)) -> bool {
+        let block = self.scene.block_on(s, rect, size);
+        let prepared = &self.scene.prepared[s];
+        block.px_per_m.is_finite()
+            && self.coverage.mean_albedo(
+                prepared.surface,
+                &prepared.plane,
+                &self.scene.a,
+                &block,
+                &mut self.exact_albedo,
+            )
     }
 
     /// What each square of the block of columns `x0..x1` and band rows `y0..y1` shows, if
@@ -760,7 +836,8 @@ impl<'a> Band<'a> {
         let stride = self.w + 1;
         let first_i = if x0 == 0 { 0 } else { x0 + 1 };
         let first_j = if y0 == 0 { 0 } else { y0 + 1 };
-        let corner = |i: usize, j: usize| (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
+        let r0 = self.r0;
+        let corner = move |i: usize, j: usize| (i as f64 - 0.5, (r0 + j) as f64 - 0.5);
         let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
         let pin = if self.corner_mode == Corners::ProveBlocks {
             self.scene.pin((u0, u1, v0, v1), &self.candidates)
@@ -775,7 +852,14 @@ impl<'a> Band<'a> {
                 self.in_block.clone_from(&self.candidates);
             }
         }
-        self.proven += matches!(pin, Pin::Sky | Pin::Uniform(..)) as usize;
+        self.filled.proven += matches!(pin, Pin::Sky | Pin::Uniform(..)) as usize;
+        self.exact = match pin {
+            Pin::On(s) if self.edge_pixels == AntiAliasing::ExactArea && self.rooks.n > 1 => {
+                self.exact_albedos(s, (u0, u1, v0, v1), (x1 - x0, y1 - y0))
+            }
+            _ => false,
+        };
+        self.filled.exact += self.exact as usize;
         // Without uneven light the illumination does not depend on depth.
         let lit = self.light.amplitude != 0.0;
         let patch = match pin {
@@ -784,8 +868,12 @@ impl<'a> Band<'a> {
             }
             _ => None,
         };
-        self.patched += patch.is_some() as usize;
-        let squares = self.squares((x0, x1, y0, y1), pin);
+        self.filled.patched += patch.is_some() as usize;
+        let squares = if self.exact {
+            [[Over::All; SUBS]; SUBS]
+        } else {
+            self.squares((x0, x1, y0, y1), pin)
+        };
         // The square a corner lies in (on a shared side, the later one: its closed
         // footprint holds the corner too).
         let square_of =
@@ -800,7 +888,13 @@ impl<'a> Band<'a> {
                     Pin::Uniform(_, albedo) if !lit || patch.is_some() => (albedo, f64::INFINITY),
                     Pin::Uniform(s, albedo) => (albedo, self.scene.depth_on(s, u, v)),
                     Pin::On(s) => {
-                        let albedo = self.scene.albedo_on(s, square_of(i, j), u, v);
+                        // Shaded by exact areas, only the corners its right and lower
+                        // neighbours share need an albedo (they may be sampled).
+                        let albedo = if self.exact && i != x1 && j != y1 {
+                            0.0
+                        } else {
+                            self.scene.albedo_on(s, square_of(i, j), u, v)
+                        };
                         let depth = if !lit || patch.is_some() {
                             f64::INFINITY
                         } else {
@@ -864,6 +958,23 @@ mod tests {
         }
     }
 
+    /// [`radiance_with`] into a fresh buffer, with the anti-aliasing given.
+    fn radiance_by(
+        world: &World,
+        camera: &TrueCamera,
+        pose: &Pose,
+        params: &RenderParams,
+        (corners, anti_aliasing, light): (Corners, AntiAliasing, LightAt),
+    ) -> (Vec<f32>, Filled) {
+        let params = RenderParams {
+            anti_aliasing,
+            ..*params
+        };
+        let mut out = Vec::new();
+        let filled = radiance_with(world, camera, pose, &params, (corners, light), &mut out);
+        (out, filled)
+    }
+
     /// The block proofs change no bit of the radiance: every frame equals the one cast
     /// with a ray per pixel corner ([`frames`]), and the proofs did fill a third of the
     /// blocks (so the comparison covers them).
@@ -871,9 +982,21 @@ mod tests {
     fn proven_blocks_give_the_ray_per_corner_image_bit_for_bit() {
         let (mut proven, mut blocks) = (0, 0);
         frames(|name, world, camera, pose, params, n| {
-            let (fast, filled) =
-                radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::EachCorner));
-            let (reference, none) = radiance_with(world, camera, pose, params, (Corners::RayEach, LightAt::EachCorner));
+            let samples = AntiAliasing::Samples;
+            let (fast, filled) = radiance_by(
+                world,
+                camera,
+                pose,
+                params,
+                (Corners::ProveBlocks, samples, LightAt::EachCorner),
+            );
+            let (reference, none) = radiance_by(
+                world,
+                camera,
+                pose,
+                params,
+                (Corners::RayEach, samples, LightAt::EachCorner),
+            );
             assert_eq!(none, Filled::default());
             let differ = fast
                 .iter()
@@ -887,6 +1010,78 @@ mod tests {
         assert!(proven * 3 > blocks, "{proven} of {blocks} blocks proven uniform");
     }
 
+    /// The mean albedo over pixel `(c, r)` from a jittered `n x n` grid of rays, each cast
+    /// against every candidate of the pixel (no corner shortcut): the reference for exact
+    /// areas.
+    fn dense_mean(scene: &Scene, (c, r): (usize, usize), n: usize) -> f64 {
+        let (u0, v0) = (c as f64 - 0.5, r as f64 - 0.5);
+        let mut candidates = Vec::new();
+        scene.candidates(u0, u0 + 1.0, v0, v0 + 1.0, &mut candidates);
+        let mut sum = 0.0;
+        for i in 0..n {
+            for k in 0..n {
+                let h = splitmix64(((c * 7919 + r) * n * n + i * n + k) as u64);
+                let (jx, jy) = ((h & 0xffff) as f64 / 65536.0, ((h >> 16) & 0xffff) as f64 / 65536.0);
+                let (u, v) = (u0 + (i as f64 + jx) / n as f64, v0 + (k as f64 + jy) / n as f64);
+                sum += scene.sample_among(u, v, &candidates).albedo as f64;
+            }
+        }
+        sum / (n * n) as f64
+    }
+
+    /// Blocks shaded by exact areas give each pixel its mean albedo: on the [`frames`] without
+    /// uneven light (so radiance is albedo), every pixel the exact areas changed (every
+    /// third of them) is within 0.01 of a 32 x 32 jittered grid of rays cast against every
+    /// surface, and closer to it than the 16 samples are.
+    #[test]
+    fn exact_areas_are_the_mean_albedo_of_each_pixel() {
+        let (mut exact_blocks, mut blocks, mut checked) = (0, 0, 0);
+        let (mut worst_exact, mut sum_exact, mut sum_samples) = (0f64, 0f64, 0f64);
+        frames(|name, world, camera, pose, params, n| {
+            let params = RenderParams {
+                uneven_light: 0.0,
+                ..*params
+            };
+            let mode = |edge| (Corners::ProveBlocks, edge, LightAt::EachCorner);
+            let (exact, filled) = radiance_by(world, camera, pose, &params, mode(AntiAliasing::ExactArea));
+            let (sampled, _) = radiance_by(world, camera, pose, &params, mode(AntiAliasing::Samples));
+            let scene = Scene::new(world, camera, pose);
+            let w = camera.width as usize;
+            for (i, (a, b)) in exact
+                .iter()
+                .zip(&sampled)
+                .enumerate()
+                .filter(|(_, (a, b))| a != b)
+                .step_by(3)
+            {
+                let reference = dense_mean(&scene, (i % w, i / w), 32);
+                let off = (*a as f64 - reference).abs();
+                assert!(
+                    off <= 0.01,
+                    "{name}: pixel ({}, {}) {a} against {reference}",
+                    i % w,
+                    i / w
+                );
+                worst_exact = worst_exact.max(off);
+                sum_exact += off;
+                sum_samples += (*b as f64 - reference).abs();
+                checked += 1;
+            }
+            exact_blocks += filled.exact;
+            blocks += n;
+        });
+        eprintln!(
+            "{checked} pixels: exact areas within {worst_exact:.2e} (mean {:.2e}), 16 samples mean {:.2e}; {exact_blocks} of {blocks} blocks exact",
+            sum_exact / checked as f64,
+            sum_samples / checked as f64
+        );
+        assert!(
+            exact_blocks * 4 > blocks,
+            "{exact_blocks} of {blocks} blocks shaded by exact areas"
+        );
+        assert!(sum_exact < sum_samples, "exact areas no closer than the samples");
+    }
+
     /// Lit by patches, every pixel's radiance (albedo, at most 1, times illumination) is
     /// within the patch tolerance of the one lit corner by corner ([`frames`]), and most
     /// blocks were lit by a patch.
@@ -896,9 +1091,21 @@ mod tests {
         const TOLERANCE: f64 = super::super::light::PATCH_TOLERANCE + 1e-6;
         let (mut patched, mut blocks, mut worst) = (0, 0, 0f64);
         frames(|name, world, camera, pose, params, n| {
-            let (fast, filled) = radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::Patches));
-            let (reference, _) =
-                radiance_with(world, camera, pose, params, (Corners::ProveBlocks, LightAt::EachCorner));
+            let exact = AntiAliasing::ExactArea;
+            let (fast, filled) = radiance_by(
+                world,
+                camera,
+                pose,
+                params,
+                (Corners::ProveBlocks, exact, LightAt::Patches),
+            );
+            let (reference, _) = radiance_by(
+                world,
+                camera,
+                pose,
+                params,
+                (Corners::ProveBlocks, exact, LightAt::EachCorner),
+            );
             for (a, b) in fast.iter().zip(&reference) {
                 let off = (*a as f64 - *b as f64).abs();
                 assert!(off <= TOLERANCE, "{name}: {a} against {b}");

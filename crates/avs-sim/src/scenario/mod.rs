@@ -2,7 +2,7 @@
 //! the key. Every key except the `[camera]` table has a default (see the README).
 
 use crate::faults::Fault;
-use crate::render::RenderParams;
+use crate::render::{AntiAliasing, RenderParams};
 use crate::trajectory;
 use crate::world::{Layout, TargetKind, TargetSpec, World, WorldSpec};
 use crate::TrueCamera;
@@ -322,6 +322,8 @@ pub struct RenderSection {
     pub vignetting: f64,
     /// Uneven light amplitude `0..=0.9`.
     pub uneven_light: f64,
+    /// `samples` or `exact-area` ([`crate::render::AntiAliasing`]).
+    pub anti_aliasing: AntiAliasing,
 }
 
 fn initial_or<const N: usize>(given: &Option<Vec<f64>>, default: [f64; N]) -> [f64; N] {
@@ -404,6 +406,7 @@ impl Default for RenderSection {
             offset: r.offset,
             vignetting: r.vignetting,
             uneven_light: r.uneven_light,
+            anti_aliasing: r.anti_aliasing,
         }
     }
 }
@@ -712,6 +715,7 @@ impl Scenario {
             vignetting: r.vignetting,
             uneven_light: r.uneven_light,
             seed: self.seed,
+            anti_aliasing: r.anti_aliasing,
         }
     }
 }
@@ -736,6 +740,18 @@ mod tests {
         assert_eq!(s.fps, 30.0);
         assert_eq!(s.desired, DesiredSection::default());
         assert_eq!(s.render.samples_per_pixel, 16);
+    }
+
+    #[test]
+    fn anti_aliasing_is_samples_unless_exact_areas_are_asked_for() {
+        let s = Scenario::parse(MINIMAL, "minimal").unwrap();
+        assert_eq!(s.render_params().anti_aliasing, AntiAliasing::Samples);
+        let exact = Scenario::parse(&format!("{MINIMAL}[render]\nanti_aliasing = \"exact-area\"\n"), "x").unwrap();
+        assert_eq!(exact.render_params().anti_aliasing, AntiAliasing::ExactArea);
+        let e = Scenario::parse(&format!("{MINIMAL}[render]\nanti_aliasing = \"exact\"\n"), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("exact-area"), "{e}");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! of the surface's grid), so a sample costs a division per axis, a table look-up and the
 //! shape's own test: the renderer asks for the albedo of every ray it casts.
 
+use super::outline::{disk, rotated_rectangle, Outlines, Shape as OutlineShape};
 use super::{fast_floor, Albedo};
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
 use std::sync::Arc;
@@ -190,26 +191,72 @@ impl Clutter {
 /// Most cells a box may span for [`Clutter::clear_of`] to look at them.
 const MAX_CELLS_SPANNED: i64 = 16;
 
+impl Blob {
+    /// The blob's outline, one layer of its gray ([`super::outline`]); `false` if the
+    /// outlines grew too many.
+    fn push_outline(&self, out: &mut Outlines) -> bool {
+        let fits = match self.shape {
+            Shape::Disk => out.push(disk(self.center, self.size), false),
+            Shape::Ellipse => out.push(
+                OutlineShape::Ellipse {
+                    center: self.center,
+                    axes: [self.size, self.minor],
+                    sin_cos: self.sin_cos,
+                },
+                false,
+            ),
+            Shape::Rectangle => out.push(
+                rotated_rectangle(self.center, [self.size, self.minor], self.sin_cos),
+                false,
+            ),
+            Shape::Ring => {
+                out.push(disk(self.center, self.size), false)
+                    && out.push(disk(self.center, RING_INNER * self.size), true)
+            }
+        };
+        out.close_layer(self.gray);
+        fits
+    }
+}
+
 impl Clutter {
-    /// Whether no blob reaches into the closed box `lo..=hi` of local coordinates (a point
-    /// shows only its own cell's blob, and a blob lies within `sqrt(reach2)` of its
-    /// centre). `false` also when the box spans more than [`MAX_CELLS_SPANNED`] cells.
-    pub(crate) fn clear_of(&self, lo: [f64; 2], hi: [f64; 2]) -> bool {
+    /// The blobs of the cells `lo..=hi` spans, each blob as a layer (or `None` if the box
+    /// spans more than [`MAX_CELLS_SPANNED`] cells).
+    fn spanned(&self, lo: [f64; 2], hi: [f64; 2]) -> Option<impl Iterator<Item = Option<Blob>> + '_> {
         let cell = self.spec.cell;
         let (i0, i1) = (fast_floor(lo[0] / cell) as i64, fast_floor(hi[0] / cell) as i64);
         let (j0, j1) = (fast_floor(lo[1] / cell) as i64, fast_floor(hi[1] / cell) as i64);
         if (i1 - i0 + 1) * (j1 - j0 + 1) > MAX_CELLS_SPANNED {
-            return false;
+            return None;
         }
-        (j0..=j1).all(|cj| {
-            (i0..=i1).all(|ci| {
+        Some((j0..=j1).flat_map(move |cj| {
+            (i0..=i1).map(move |ci| {
                 let (ci, cj) = (ci as f64, cj as f64);
-                let blob = self
-                    .tabulated(ci, cj)
+                self.tabulated(ci, cj)
                     .copied()
-                    .unwrap_or_else(|| self.spec.blob(ci, cj));
-                blob.is_none_or(|b| !super::circle_meets_box(b.center, b.reach2, lo, hi))
+                    .unwrap_or_else(|| self.spec.blob(ci, cj))
             })
+        }))
+    }
+
+    /// Each blob that reaches into the closed box `lo..=hi` of local coordinates, as a layer
+    /// of `out` over what is there; `false` when the box spans more than
+    /// [`MAX_CELLS_SPANNED`] cells or the outlines grow too many.
+    pub(crate) fn outlines(&self, lo: [f64; 2], hi: [f64; 2], out: &mut Outlines) -> bool {
+        let Some(mut blobs) = self.spanned(lo, hi) else {
+            return false;
+        };
+        blobs.all(|blob| {
+            blob.is_none_or(|b| !super::circle_meets_box(b.center, b.reach2, lo, hi) || b.push_outline(out))
+        })
+    }
+
+    /// Whether no blob reaches into the closed box `lo..=hi` of local coordinates (a point
+    /// shows only its own cell's blob, and a blob lies within `sqrt(reach2)` of its
+    /// centre). `false` also when the box spans more than [`MAX_CELLS_SPANNED`] cells.
+    pub(crate) fn clear_of(&self, lo: [f64; 2], hi: [f64; 2]) -> bool {
+        self.spanned(lo, hi).is_some_and(|mut blobs| {
+            blobs.all(|blob| blob.is_none_or(|b| !super::circle_meets_box(b.center, b.reach2, lo, hi)))
         })
     }
 }

@@ -22,6 +22,7 @@ use avs_core::geometry::{Pose, Vec3};
 
 mod build;
 mod clutter;
+pub(crate) mod outline;
 mod uniform;
 pub(crate) use uniform::Over;
 
