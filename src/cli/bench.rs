@@ -6,12 +6,13 @@
 //! While it runs, each finished trial is appended to `trials.jsonl` in `--out`
 //! ([`avs::study::journal`]); `--resume` runs only the trials that journal does not hold.
 
-use super::choice::parse_controller;
+use super::choice::{parse_anti_aliasing, parse_controller};
 use anyhow::{bail, Context};
 use avs::closed_loop::Measure;
 use avs::output::write_text;
 use avs::study::{self, Journal, Report, Shard, ShardResults, StudyParams, JOURNAL_FILE};
 use avs_core::control::ControllerKind;
+use avs_sim::AntiAliasing;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `avs bench`.
@@ -51,6 +52,10 @@ pub struct RunArgs {
     /// Length of each run, s (default 60 on ideal measurement, 20 on pixels).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// How rendered frames are anti-aliased: `samples` (16 per edge pixel) or `exact-area`
+    /// (each pixel's exact mean albedo where it sees one surface; about a quarter faster).
+    #[arg(long, default_value = "samples", value_parser = parse_anti_aliasing)]
+    pub anti_aliasing: AntiAliasing,
     /// Run only slice I of N of the trials (writes `trials.json` for `avs bench merge`).
     #[arg(long, value_parser = Shard::parse)]
     pub shard: Option<Shard>,
@@ -108,6 +113,7 @@ fn run_study(args: &RunArgs) -> anyhow::Result<()> {
         measure: args.measure,
         seed: args.seed,
         duration_s,
+        anti_aliasing: args.anti_aliasing,
     };
     let shard = args.shard.unwrap_or(Shard::WHOLE);
     create_dir(&args.out)?;

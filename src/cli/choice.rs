@@ -139,3 +139,12 @@ pub fn parse_measure(s: &str) -> Result<Measure, String> {
         _ => Err(format!("unknown measure '{s}' (ideal or pixels)")),
     }
 }
+
+/// `samples` or `exact-area` (`--anti-aliasing`).
+pub fn parse_anti_aliasing(s: &str) -> Result<avs_sim::AntiAliasing, String> {
+    match s {
+        "samples" => Ok(avs_sim::AntiAliasing::Samples),
+        "exact-area" => Ok(avs_sim::AntiAliasing::ExactArea),
+        _ => Err(format!("unknown anti-aliasing '{s}' (samples or exact-area)")),
+    }
+}

@@ -343,6 +343,7 @@ impl Trial {
         r.uneven_light = self.uneven_light;
         r.vignetting = self.vignetting;
         r.clutter = self.clutter;
+        r.anti_aliasing = params.anti_aliasing;
         s.check(&s.name)?;
         Ok(s)
     }
@@ -407,6 +408,29 @@ mod tests {
             measure,
             ..StudyParams::default()
         }
+    }
+
+    #[test]
+    fn the_study_s_anti_aliasing_reaches_its_trials_and_its_command() {
+        let samples = params(Measure::Pixels);
+        let exact = StudyParams {
+            anti_aliasing: avs_sim::AntiAliasing::ExactArea,
+            ..samples.clone()
+        };
+        let render = |p: &StudyParams| Trial::draw(p, 3).unwrap().scenario(p).unwrap().render_params();
+        assert_eq!(render(&samples).anti_aliasing, avs_sim::AntiAliasing::Samples);
+        assert_eq!(render(&exact).anti_aliasing, avs_sim::AntiAliasing::ExactArea);
+        assert_eq!(Trial::draw(&samples, 3).unwrap(), Trial::draw(&exact, 3).unwrap());
+        assert!(!samples.command().contains("anti-aliasing"));
+        assert!(
+            exact.command().ends_with(" --anti-aliasing exact-area"),
+            "{}",
+            exact.command()
+        );
+        // A journal written before the setting existed reads as samples.
+        let mut old = serde_json::to_value(&samples).unwrap();
+        old.as_object_mut().unwrap().remove("anti_aliasing");
+        assert_eq!(serde_json::from_value::<StudyParams>(old).unwrap(), samples);
     }
 
     #[test]

@@ -28,6 +28,7 @@ pub use report::Report;
 use crate::closed_loop::{self, FrameRecord, Measure, RunSpec};
 use avs_core::control::ControllerKind;
 use avs_sim::scenario::ScenarioError;
+use avs_sim::AntiAliasing;
 use rayon::prelude::*;
 
 /// What a study runs.
@@ -43,6 +44,10 @@ pub struct StudyParams {
     pub seed: u64,
     /// Length of each run, s (30 frames/s).
     pub duration_s: f64,
+    /// How the renderer anti-aliases the pixel study's frames (absent from the journals
+    /// and reports of studies before it: `samples`).
+    #[serde(default)]
+    pub anti_aliasing: AntiAliasing,
 }
 
 /// Default run length on ideal measurement, s.
@@ -58,6 +63,7 @@ impl Default for StudyParams {
             measure: Measure::Ideal,
             seed: 1,
             duration_s: Self::default_duration(Measure::Ideal),
+            anti_aliasing: AntiAliasing::Samples,
         }
     }
 }
@@ -75,8 +81,12 @@ impl StudyParams {
     /// The command that reproduces the study.
     pub fn command(&self) -> String {
         let names: Vec<&str> = self.controllers.iter().map(|c| c.name()).collect();
+        let anti_aliasing = match self.anti_aliasing {
+            AntiAliasing::Samples => "",
+            AntiAliasing::ExactArea => " --anti-aliasing exact-area",
+        };
         format!(
-            "avs bench --trials {} --measure {} --seed {} --controllers {} --duration {}",
+            "avs bench --trials {} --measure {} --seed {} --controllers {} --duration {}{anti_aliasing}",
             self.trials,
             self.measure.name(),
             self.seed,

@@ -672,6 +672,7 @@ fn the_view_guard_keeps_a_study_start_in_the_image() {
         measure: Measure::Pixels,
         seed: 1,
         duration_s: 30.0,
+        anti_aliasing: avs_sim::AntiAliasing::Samples,
     };
     let trial = avs::study::Trial::draw(&params, 29).unwrap();
     let unguarded = trial.scenario(&params).unwrap();
