@@ -53,7 +53,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub duration: Option<f64>,
     /// How rendered frames are anti-aliased: `samples` (16 per edge pixel) or `exact-area`
-    /// (each pixel's exact mean albedo where it sees one surface; about a quarter faster).
+    /// (each pixel's exact mean albedo where it sees one surface).
     #[arg(long, default_value = "samples", value_parser = parse_anti_aliasing)]
     pub anti_aliasing: AntiAliasing,
     /// Run only slice I of N of the trials (writes `trials.json` for `avs bench merge`).

@@ -4,7 +4,7 @@
 use avs_core::geometry::{conic, so3, Mat3, Pose, Vec3};
 use avs_sim::trajectory::viewing_pose;
 use avs_sim::world::{Layout, MarkerBits, Polarity, TargetKind, TargetSpec, World, WorldSpec};
-use avs_sim::{render, render_motion_blurred, RenderParams, TrueCamera};
+use avs_sim::{render, render_motion_blurred, AntiAliasing, RenderParams, TrueCamera};
 use image::GrayImage;
 use rand::{Rng, SeedableRng};
 
@@ -40,6 +40,14 @@ fn disks(radius: f64) -> TargetKind {
 fn exact(spp: u32) -> RenderParams {
     RenderParams {
         samples_per_pixel: spp,
+        ..RenderParams::default()
+    }
+}
+
+/// Exact-area anti-aliasing, at the default samples for the blocks it leaves to them.
+fn exact_areas() -> RenderParams {
+    RenderParams {
+        anti_aliasing: AntiAliasing::ExactArea,
         ..RenderParams::default()
     }
 }
@@ -89,7 +97,7 @@ fn disk_centroids_match_the_exact_ellipse_centres() {
     let camera = TrueCamera::new(640, 480, [700.0, 3.0, 690.0, 322.0, 236.0]);
     let world = plate_world(disks(0.02));
     let mut rng = rand_pcg::Pcg64::seed_from_u64(20);
-    let (mut worst, mut largest_shift, mut checked) = (0.0f64, 0.0f64, 0);
+    let (mut worst, mut largest_shift, mut checked) = ([0.0f64; 2], 0.0f64, 0);
     for _ in 0..12 {
         let pose = viewing_pose(
             rng.gen_range(0.5..1.6),
@@ -98,28 +106,37 @@ fn disk_centroids_match_the_exact_ellipse_centres() {
             rng.gen_range(-3.1..3.1),
             (rng.gen_range(-0.05..0.05), rng.gen_range(-0.05..0.05)),
         );
-        let img = render(&world, &camera, &pose, &exact(256), 0);
-        let h = image_from_plate(&camera, &pose);
-        for i in 0..4 {
-            let o = world.target.point(i);
-            let e = conic::ellipse_center(&h, (o[0], o[1]), 0.02).unwrap();
-            let (du, dv) = conic::ellipse_center_shift(&h, (o[0], o[1]), 0.02).unwrap();
-            largest_shift = largest_shift.max(du.hypot(dv));
-            // A plate-space window around the disk (radius 0.02 m, margin to the plate edge 0.03 m).
-            let m = ink_moments(&img, &h, |x, y| (x - o[0]).hypot(y - o[1]) < 0.027);
-            let (cu, cv) = (m[1] / m[0], m[2] / m[0]);
-            let err = (cu - e.u).hypot(cv - e.v);
-            worst = worst.max(err);
-            checked += 1;
-            assert!(
-                err < 0.02,
-                "disk {i}: centroid ({cu:.4}, {cv:.4}) vs ellipse centre ({:.4}, {:.4}): {err:.4} px",
-                e.u,
-                e.v
-            );
+        // 256 samples per edge pixel, and exact areas.
+        for (way, params) in [exact(256), exact_areas()].iter().enumerate() {
+            let img = render(&world, &camera, &pose, params, 0);
+            let h = image_from_plate(&camera, &pose);
+            for i in 0..4 {
+                let o = world.target.point(i);
+                let e = conic::ellipse_center(&h, (o[0], o[1]), 0.02).unwrap();
+                let (du, dv) = conic::ellipse_center_shift(&h, (o[0], o[1]), 0.02).unwrap();
+                largest_shift = largest_shift.max(du.hypot(dv));
+                // A plate-space window around the disk (radius 0.02 m, margin to the plate edge 0.03 m).
+                let m = ink_moments(&img, &h, |x, y| (x - o[0]).hypot(y - o[1]) < 0.027);
+                let (cu, cv) = (m[1] / m[0], m[2] / m[0]);
+                let err = (cu - e.u).hypot(cv - e.v);
+                worst[way] = worst[way].max(err);
+                checked += 1;
+                assert!(
+                    err < 0.02,
+                    "{:?} disk {i}: centroid ({cu:.4}, {cv:.4}) vs ellipse centre ({:.4}, {:.4}): {err:.4} px",
+                    params.anti_aliasing,
+                    e.u,
+                    e.v
+                );
+            }
         }
     }
-    eprintln!("{checked} disks: worst centroid error {worst:.4} px; largest perspective shift {largest_shift:.4} px");
+    eprintln!(
+        "{} disks: worst centroid error {:.4} px (256 samples), {:.4} px (exact areas); largest perspective shift {largest_shift:.4} px",
+        checked / 2,
+        worst[0],
+        worst[1]
+    );
     assert!(
         largest_shift > 0.02,
         "the poses must include tilts where the ellipse bias matters"
@@ -165,53 +182,55 @@ fn marker_corners_bound_exactly_the_projected_square() {
             rng.gen_range(-3.1..3.1),
             (0.0, 0.0),
         );
-        let img = render(&world, &camera, &pose, &exact(256), 0);
-        let corners: Vec<(f64, f64)> = (0..4)
-            .map(|i| {
-                let p = camera.project(&pose.transform_point(&world.target.point(i))).unwrap();
-                (p.u, p.v)
-            })
-            .collect();
-        let exact = polygon_moments(&corners);
-        // Ink coverage over the square and half its white quiet zone (one cell, side / 8).
-        let h = image_from_plate(&camera, &pose);
-        let reach = 0.1 + 0.2 / 16.0;
-        let m = ink_moments(&img, &h, |x, y| x.abs() < reach && y.abs() < reach);
-        let (mu, mv) = (m[1] / m[0], m[2] / m[0]);
-        let measured = [
-            m[0],
-            mu,
-            mv,
-            m[3] / m[0] - mu * mu,
-            m[4] / m[0] - mv * mv,
-            m[5] / m[0] - mu * mv,
-        ];
-        assert!(
-            (measured[0] - exact[0]).abs() / exact[0] < 5e-4,
-            "area {} vs {}",
-            measured[0],
-            exact[0]
-        );
-        assert!(
-            (measured[1] - exact[1]).abs() < 0.02,
-            "centroid u {} vs {}",
-            measured[1],
-            exact[1]
-        );
-        assert!(
-            (measured[2] - exact[2]).abs() < 0.02,
-            "centroid v {} vs {}",
-            measured[2],
-            exact[2]
-        );
-        let scale = exact[3].abs().max(exact[4].abs());
-        for k in 3..6 {
+        for params in [exact(256), exact_areas()] {
+            let img = render(&world, &camera, &pose, &params, 0);
+            let corners: Vec<(f64, f64)> = (0..4)
+                .map(|i| {
+                    let p = camera.project(&pose.transform_point(&world.target.point(i))).unwrap();
+                    (p.u, p.v)
+                })
+                .collect();
+            let exact = polygon_moments(&corners);
+            // Ink coverage over the square and half its white quiet zone (one cell, side / 8).
+            let h = image_from_plate(&camera, &pose);
+            let reach = 0.1 + 0.2 / 16.0;
+            let m = ink_moments(&img, &h, |x, y| x.abs() < reach && y.abs() < reach);
+            let (mu, mv) = (m[1] / m[0], m[2] / m[0]);
+            let measured = [
+                m[0],
+                mu,
+                mv,
+                m[3] / m[0] - mu * mu,
+                m[4] / m[0] - mv * mv,
+                m[5] / m[0] - mu * mv,
+            ];
             assert!(
-                (measured[k] - exact[k]).abs() / scale < 1e-3,
-                "moment {k}: {} vs {}",
-                measured[k],
-                exact[k]
+                (measured[0] - exact[0]).abs() / exact[0] < 5e-4,
+                "area {} vs {}",
+                measured[0],
+                exact[0]
             );
+            assert!(
+                (measured[1] - exact[1]).abs() < 0.02,
+                "centroid u {} vs {}",
+                measured[1],
+                exact[1]
+            );
+            assert!(
+                (measured[2] - exact[2]).abs() < 0.02,
+                "centroid v {} vs {}",
+                measured[2],
+                exact[2]
+            );
+            let scale = exact[3].abs().max(exact[4].abs());
+            for k in 3..6 {
+                assert!(
+                    (measured[k] - exact[k]).abs() / scale < 1e-3,
+                    "moment {k}: {} vs {}",
+                    measured[k],
+                    exact[k]
+                );
+            }
         }
     }
 }

@@ -64,7 +64,8 @@ pub enum AntiAliasing {
     #[default]
     Samples,
     /// Each pixel's mean albedo from the exact areas its texture's pieces cover in it
-    /// (ellipses flattened within 0.005 px), about a third faster on the study's frames.
+    /// (ellipses flattened within 0.005 px): no sampling noise on those edges, and
+    /// faster (`BENCHMARKS.md`).
     ExactArea,
 }
 
