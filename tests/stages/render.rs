@@ -109,6 +109,10 @@ fn disk_centroids_match_the_exact_ellipse_centres() {
         // 256 samples per edge pixel, and exact areas.
         for (way, params) in [exact(256), exact_areas()].iter().enumerate() {
             let img = render(&world, &camera, &pose, params, 0);
+            if params.anti_aliasing == AntiAliasing::ExactArea {
+                let sampled = render(&world, &camera, &pose, &exact(16), 0);
+                assert_ne!(img, sampled, "exact areas shaded nothing");
+            }
             let h = image_from_plate(&camera, &pose);
             for i in 0..4 {
                 let o = world.target.point(i);

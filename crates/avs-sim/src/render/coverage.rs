@@ -11,9 +11,10 @@
 //! with exact area coverage (signed-area accumulation, `ab_glyph_rasterizer`).
 //!
 //! Ellipses are polygons of `N` vertices at the radius that keeps the area
-//! (`rho = sqrt(2 pi / (N sin(2 pi / N)))` of the unit circle): their outline is within
-//! `R (1 - cos(pi / N)) / 2` of the true one, about `R pi^2 / (4 N^2)` for an image radius of
-//! `R` pixels, and `N` is chosen so that this is at most [`CHORD_TOLERANCE_PX`]. Only the
+//! (`rho = sqrt(2 pi / (N sin(2 pi / N)))` of the unit circle): their vertices lie outside
+//! the true outline by about `R pi^2 / (3 N^2)` and their edges' midpoints inside it by
+//! about `R pi^2 / (6 N^2)`, for an image radius of `R` pixels, and `N` is chosen so that the
+//! larger is at most [`CHORD_TOLERANCE_PX`]. Only the
 //! arc the box can see is built: from the ellipse's centre the box spans less than half a
 //! turn, and the pie `[centre, arc]` over that angle cut to the block is the polygon cut
 //! to the block.
@@ -30,12 +31,14 @@ pub(super) const CHORD_TOLERANCE_PX: f64 = 0.005;
 const MIN_VERTICES: usize = 8;
 /// Most vertices of a flattened ellipse's part in one block (else the block is sampled).
 const MAX_ARC_VERTICES: usize = 512;
-/// How much the image scale may grow between a block's centre and its pieces' parts in it
-/// (perspective within eight pixels is far below this).
+/// How much the image scale may grow across a block from the corner where it is taken
+/// ([`Block::px_per_m`]): perspective within eight pixels stays below this unless the block
+/// lies within about 16 pixels of a plane's horizon, where the outline error may reach
+/// about twice [`CHORD_TOLERANCE_PX`].
 const SCALE_MARGIN: f64 = 1.5;
 /// Empty columns each side of the block in the raster: it drops a row's part of a line
-/// that reaches left of its first column, which rounding can make happen at the block's
-/// left side.
+/// that reaches left of its first column (which rounding can make happen at the block's
+/// left side), and a line at the right side spills its cover into the next column.
 const GUARD: usize = 1;
 /// A polygon covering at least this fraction of the block covers all of it (rounding).
 const FULL_FRACTION: f64 = 1.0 - 1e-9;
@@ -123,7 +126,7 @@ impl Coverage {
         &mut self,
         surface: &Surface,
         plane: &PlaneInCamera,
-        a: &nalgebra::Matrix3<f64>,
+        image_from_camera: &nalgebra::Matrix3<f64>,
         block: &Block,
         out: &mut [f32],
     ) -> bool {
@@ -144,7 +147,7 @@ impl Coverage {
             let weight = sign(&flat) * (self.outlines.layers[flat.layer].0 - base);
             self.cut[0].clear();
             self.cut[0].extend_from_slice(&self.local[start..flat.end]);
-            self.add(weight, plane, a, block, out);
+            self.add(weight, plane, image_from_camera, block, out);
             // The pattern's pieces under each distractor do not show.
             if flat.layer < pattern {
                 let mut other_start = 0;
@@ -154,7 +157,7 @@ impl Coverage {
                         self.cut[0].clear();
                         self.cut[0].extend_from_slice(&self.local[start..flat.end]);
                         if intersect(&mut self.cut, &self.local[other_start..other.end]) {
-                            self.add(-sign(&other) * weight, plane, a, block, out);
+                            self.add(-sign(&other) * weight, plane, image_from_camera, block, out);
                         }
                     }
                     other_start = other.end;
@@ -285,8 +288,12 @@ fn flatten(
     mut vertex: impl FnMut([f64; 2]),
 ) -> bool {
     let radius_px = axes[0].max(axes[1]) * block.px_per_m * SCALE_MARGIN;
-    // Outline error of the equal-area N-gon: about R pi^2 / (4 N^2).
-    let n = ((PI * (radius_px / (4.0 * CHORD_TOLERANCE_PX)).sqrt()).ceil() as usize).max(MIN_VERTICES);
+    // Outline error of the equal-area N-gon: at most about R pi^2 / (3 N^2), at its vertices.
+    let n_wanted = PI * (radius_px / (3.0 * CHORD_TOLERANCE_PX)).sqrt();
+    if !(n_wanted <= (MAX_ARC_VERTICES * MAX_ARC_VERTICES) as f64) {
+        return false;
+    }
+    let n = (n_wanted.ceil() as usize).max(MIN_VERTICES);
     let step = TAU / n as f64;
     let rho = (TAU / (n as f64 * step.sin())).sqrt();
     // Local point of the unit-circle point `(c, s)`.

@@ -788,8 +788,9 @@ impl<'a> Band<'a> {
     }
 
     /// The mean albedo of each pixel of the block of the pixel rectangle `rect` (`size`
-    /// pixels) pinned to surface `s`, by exact areas ([`super::coverage`]); `None` if its
-    /// outlines are too many or its scale is degenerate: into `exact_albedo`, row-major.
+    /// pixels) pinned to surface `s`, by exact areas ([`super::coverage`]), into
+    /// `exact_albedo` (row-major); `false` if its outlines are too many or its scale is
+    /// degenerate.
     fn exact_albedos(&mut self, s: usize, rect: (f64, f64, f64, f64), size: (usize, usize)) -> bool {
         let block = self.scene.block_on(s, rect, size);
         let prepared = &self.scene.prepared[s];
@@ -831,7 +832,8 @@ impl<'a> Band<'a> {
     /// the block sees ([`Scene::pin`]): a uniform block's corners are its one albedo at its
     /// surface's depth, a pinned one's are cast at its surface alone, any other's are one
     /// ray each among the tile's candidates that meet the block ([`Scene::meeting`]).
-    /// Either way each corner holds what its own ray gives.
+    /// Either way each corner holds what its own ray gives, except the inner corners of a
+    /// block shaded by exact areas, which only its own pixels would read (they hold 0).
     fn block_corners(&mut self, x0: usize, x1: usize, y0: usize, y1: usize) -> (Pin, Squares) {
         let stride = self.w + 1;
         let first_i = if x0 == 0 { 0 } else { x0 + 1 };
@@ -1030,9 +1032,10 @@ mod tests {
     }
 
     /// Blocks shaded by exact areas give each pixel its mean albedo: on the [`frames`] without
-    /// uneven light (so radiance is albedo), every pixel the exact areas changed (every
-    /// third of them) is within 0.01 of a 32 x 32 jittered grid of rays cast against every
-    /// surface, and closer to it than the 16 samples are.
+    /// uneven light (so radiance is albedo), every third of the pixels the exact areas
+    /// change by more than rounding is within 0.01 of a 32 x 32 jittered grid of rays cast
+    /// against every surface (whose own noise on an edge pixel is about 0.002 of the
+    /// contrast), and closer to it than the 16 samples are.
     #[test]
     fn exact_areas_are_the_mean_albedo_of_each_pixel() {
         let (mut exact_blocks, mut blocks, mut checked) = (0, 0, 0);
@@ -1051,7 +1054,9 @@ mod tests {
                 .iter()
                 .zip(&sampled)
                 .enumerate()
-                .filter(|(_, (a, b))| a != b)
+                // Changed by more than rounding (a pixel inside one piece is
+                // `base + (g - base)`, which need not be `g` to the last bit).
+                .filter(|(_, (a, b))| (**a - **b).abs() > 1e-6)
                 .step_by(3)
             {
                 let reference = dense_mean(&scene, (i % w, i / w), 32);
@@ -1091,27 +1096,27 @@ mod tests {
         const TOLERANCE: f64 = super::super::light::PATCH_TOLERANCE + 1e-6;
         let (mut patched, mut blocks, mut worst) = (0, 0, 0f64);
         frames(|name, world, camera, pose, params, n| {
-            let exact = AntiAliasing::ExactArea;
-            let (fast, filled) = radiance_by(
-                world,
-                camera,
-                pose,
-                params,
-                (Corners::ProveBlocks, exact, LightAt::Patches),
-            );
-            let (reference, _) = radiance_by(
-                world,
-                camera,
-                pose,
-                params,
-                (Corners::ProveBlocks, exact, LightAt::EachCorner),
-            );
-            for (a, b) in fast.iter().zip(&reference) {
-                let off = (*a as f64 - *b as f64).abs();
-                assert!(off <= TOLERANCE, "{name}: {a} against {b}");
-                worst = worst.max(off);
+            // Both anti-aliasings: exact areas leave the inner corners without albedo.
+            for anti_aliasing in [AntiAliasing::Samples, AntiAliasing::ExactArea] {
+                let by = |light| {
+                    radiance_by(
+                        world,
+                        camera,
+                        pose,
+                        params,
+                        (Corners::ProveBlocks, anti_aliasing, light),
+                    )
+                };
+                let ((fast, filled), (reference, _)) = (by(LightAt::Patches), by(LightAt::EachCorner));
+                for (a, b) in fast.iter().zip(&reference) {
+                    let off = (*a as f64 - *b as f64).abs();
+                    assert!(off <= TOLERANCE, "{name} {anti_aliasing:?}: {a} against {b}");
+                    worst = worst.max(off);
+                }
+                if anti_aliasing == AntiAliasing::Samples {
+                    patched += filled.patched;
+                }
             }
-            patched += filled.patched;
             blocks += n;
         });
         assert!(patched * 2 > blocks, "{patched} of {blocks} blocks lit by a patch");

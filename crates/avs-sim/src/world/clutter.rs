@@ -188,7 +188,8 @@ impl Clutter {
     }
 }
 
-/// Most cells a box may span for [`Clutter::clear_of`] to look at them.
+/// Most cells a box may span for [`Clutter::clear_of`] and [`Clutter::outlines`] to look
+/// at them.
 const MAX_CELLS_SPANNED: i64 = 16;
 
 impl Blob {
@@ -220,8 +221,8 @@ impl Blob {
 }
 
 impl Clutter {
-    /// The blobs of the cells `lo..=hi` spans, each blob as a layer (or `None` if the box
-    /// spans more than [`MAX_CELLS_SPANNED`] cells).
+    /// The table's entry of every cell the box `lo..=hi` spans (or `None` if the box spans
+    /// more than [`MAX_CELLS_SPANNED`] cells).
     fn spanned(&self, lo: [f64; 2], hi: [f64; 2]) -> Option<impl Iterator<Item = Option<Blob>> + '_> {
         let cell = self.spec.cell;
         let (i0, i1) = (fast_floor(lo[0] / cell) as i64, fast_floor(hi[0] / cell) as i64);

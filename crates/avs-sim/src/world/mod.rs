@@ -301,27 +301,11 @@ impl TargetSpec {
     /// The features as circles `(x, y, radius)`: the dots, then the mark and the centre
     /// disk when present. Empty for a marker.
     pub fn disks(&self) -> Vec<(f64, f64, f64)> {
-        let TargetKind::Disks {
-            radius,
-            mark,
-            center_disk,
-            ..
-        } = &self.kind
-        else {
-            return Vec::new();
-        };
-        let mut out: Vec<(f64, f64, f64)> = self.points.iter().map(|&(x, y)| (x, y, *radius)).collect();
-        if *mark {
-            let (a, b) = (self.points[0], self.points[1]);
-            out.push((
-                a.0 + MARK_FRACTION * (b.0 - a.0),
-                a.1 + MARK_FRACTION * (b.1 - a.1),
-                MARK_RADIUS_RATIO * radius,
-            ));
-        }
-        if *center_disk {
-            out.push((0.0, 0.0, CENTER_DISK_RADIUS_RATIO * radius));
-        }
+        let mut out = Vec::new();
+        self.for_each_disk(|x, y, r| {
+            out.push((x, y, r));
+            true
+        });
         out
     }
 

@@ -4,11 +4,10 @@
 //! Every texture is piecewise constant, and each piece is a convex polygon (stripe bands,
 //! checker squares, marker cells and rectangles, each cut to the box) or an ellipse
 //! (disks, ellipses, and a ring as its disk less its hole). So the mean albedo over any
-//! region is a sum of areas: with `base` the albedo under everything and the layers painted
-//! over it in order, each layer of albedo `g` whose pieces cover the fraction `c` of a pixel
-//! gives `value <- value + (g - value) c`. Within a layer the pieces are disjoint, so the
-//! pattern's layer is exact; a distractor's layer treats what lies under it as the pixel's
-//! mean so far, which is exact unless one of the pattern's edges crosses the same pixel.
+//! region is a sum of areas: `base` the albedo under everything, then the pattern's layer
+//! (its pieces disjoint), then one layer per distractor over it (disjoint too: a blob stays
+//! in its cell). The renderer ([`crate::render`]'s exact areas) sums them, the parts of the
+//! pattern's pieces under each distractor taken away.
 
 use super::uniform::circle_meets_box;
 use super::{fast_floor, Albedo, Pattern, Surface, TargetKind, TargetSpec};
