@@ -352,14 +352,8 @@ impl<'a> Scene<'a> {
     /// quadrilateral of its corners' points on `s`, and [`Surface::over`] tells what the
     /// quadrilateral's bounding box shows.
     fn over_on(&self, s: usize, (u0, u1, v0, v1): (f64, f64, f64, f64)) -> Over {
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for (u, v) in [(u0, v0), (u1, v0), (u0, v1), (u1, v1)] {
-            let local = self.local_on(s, u, v);
-            for k in 0..2 {
-                lo[k] = lo[k].min(local[k]);
-                hi[k] = hi[k].max(local[k]);
-            }
-        }
+        let corners = [(u0, v0), (u1, v0), (u0, v1), (u1, v1)].map(|(u, v)| self.local_on(s, u, v));
+        let (lo, hi) = bounding_box(&corners);
         self.prepared[s].surface.over(lo, hi)
     }
 
@@ -369,13 +363,7 @@ impl<'a> Scene<'a> {
     /// metres per pixel along `u` and `v` at its corner `(u0, v0)`.
     fn block_on(&self, s: usize, (u0, u1, v0, v1): (f64, f64, f64, f64), size: (usize, usize)) -> Block {
         let corners = [(u0, v0), (u1, v0), (u0, v1), (u1, v1)].map(|(u, v)| self.local_on(s, u, v));
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for local in &corners {
-            for k in 0..2 {
-                lo[k] = lo[k].min(local[k]);
-                hi[k] = hi[k].max(local[k]);
-            }
-        }
+        let (lo, hi) = bounding_box(&corners);
         let du = [0, 1].map(|k| (corners[1][k] - corners[0][k]) / size.0 as f64);
         let dv = [0, 1].map(|k| (corners[2][k] - corners[0][k]) / size.1 as f64);
         // sigma_min^2 = (t - sqrt(t^2 - 4 d^2)) / 2, with t = |J|_F^2 and d = det J.
@@ -432,18 +420,24 @@ impl<'a> Scene<'a> {
         if candidates.iter().any(in_front) {
             return Pin::Mixed;
         }
-        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        for h in [a, b, c, d] {
-            for k in 0..2 {
-                lo[k] = lo[k].min(h.local[k]);
-                hi[k] = hi[k].max(h.local[k]);
-            }
-        }
+        let (lo, hi) = bounding_box(&[a, b, c, d].map(|h| h.local));
         match surface.uniform_over(lo, hi) {
             Some(albedo) => Pin::Uniform(s, albedo),
             None => Pin::On(s),
         }
     }
+}
+
+/// The smallest box `lo..=hi` of local coordinates that holds `points`.
+fn bounding_box(points: &[[f64; 2]]) -> ([f64; 2], [f64; 2]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in points {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
 }
 
 /// What a block of pixels is shown to see ([`Scene::pin`]).
@@ -984,21 +978,16 @@ mod tests {
     fn proven_blocks_give_the_ray_per_corner_image_bit_for_bit() {
         let (mut proven, mut blocks) = (0, 0);
         frames(|name, world, camera, pose, params, n| {
-            let samples = AntiAliasing::Samples;
-            let (fast, filled) = radiance_by(
-                world,
-                camera,
-                pose,
-                params,
-                (Corners::ProveBlocks, samples, LightAt::EachCorner),
-            );
-            let (reference, none) = radiance_by(
-                world,
-                camera,
-                pose,
-                params,
-                (Corners::RayEach, samples, LightAt::EachCorner),
-            );
+            let by = |corners| {
+                radiance_by(
+                    world,
+                    camera,
+                    pose,
+                    params,
+                    (corners, AntiAliasing::Samples, LightAt::EachCorner),
+                )
+            };
+            let ((fast, filled), (reference, none)) = (by(Corners::ProveBlocks), by(Corners::RayEach));
             assert_eq!(none, Filled::default());
             let differ = fast
                 .iter()
