@@ -26,3 +26,7 @@ if ((${#missing[@]})); then
 fi
 command -v cargo >/dev/null || { echo "setup: cargo not found; install Rust (rustup) first" >&2; exit 1; }
 rustup component list --installed 2>/dev/null | grep -q clippy || rustup component add clippy rustfmt >/dev/null 2>&1 || true
+# Every crate of Cargo.lock, for every platform: the architecture test reads the resolved
+# graph with `cargo metadata --offline`, which a build alone (this platform's crates) does
+# not make possible on a fresh machine. Quiet when all are there already.
+cargo fetch --locked --quiet
