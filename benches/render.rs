@@ -68,6 +68,17 @@ fn bench_render(c: &mut Criterion) {
     stages.bench_function("sensor/blur+noise", |b| {
         b.iter(|| avs_sim::render::sensor::expose(&radiance, &camera, &params, 0))
     });
+    // A study's sensor: the middle of the ranges it draws from (src/study/draw.rs).
+    let study_sensor = avs_sim::RenderParams {
+        noise_sigma: 1.75,
+        blur_sigma_px: 0.65,
+        gain: 0.9,
+        vignetting: 0.15,
+        ..params
+    };
+    stages.bench_function("sensor/study-like", |b| {
+        b.iter(|| avs_sim::render::sensor::expose(&radiance, &camera, &study_sensor, 0))
+    });
     stages.finish();
 }
 

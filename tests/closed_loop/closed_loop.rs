@@ -121,11 +121,12 @@ fn short_scenarios_converge_and_follow_the_ideal_trajectory() {
     ];
     // Stated bound: the pixel loop's camera stays within 2 mm and 0.1 degrees of the ideal
     // loop's, frame by frame (the pixel loop lags by its measurement noise only). Measured
-    // largest: 0.77 mm and 0.041 degrees (short-offset), 0.56 mm and 0.035 degrees
+    // largest: 0.68 mm and 0.037 degrees (short-offset), 0.52 mm and 0.033 degrees
     // (short-floor). A detection that misses an off-plane family the tracker still has no
     // longer replaces the tracked frame with mode (c): on short-floor that had cost 0.120
     // degrees from one frame (theta_bar 0.21 degrees off), and 1.35 degrees once such a
-    // mode (c) frame was tracked for ten frames.
+    // mode (c) frame was tracked for ten frames. Nor is a tracked frame left with mode (c)
+    // only answered while its detection runs beside: 3.99 mm and 0.364 degrees.
     const MAX_POSITION_GAP_M: f64 = 2e-3;
     const MAX_ROTATION_GAP_DEG: f64 = 0.1;
     println!("{HEADER}");

@@ -440,13 +440,14 @@ impl Approach {
 
 /// [`Approach`] with the stage detecting in the frame that needs it: most frames after the
 /// first are tracked, the labels never change (a tracked frame may only lose a family until
-/// the next detection, and every detection labels the first frame's families) and
-/// `theta_bar` stays within 0.1 degree.
+/// the next detection, and a detection labels every family the first frame did, and may
+/// find one it missed) and `theta_bar` stays within 0.1 degree.
 #[test]
 fn tracking_follows_the_families_along_an_approach() {
     let approach = Approach::new();
     let mut estimator = Estimator::new(approach.reference.clone(), in_frame(Params::default()));
     let (mut tracked, mut worst, mut labels, mut first_labels) = (0, 0.0f64, None::<Vec<usize>>, None::<Vec<usize>>);
+    let (mut detections, mut more) = (0, 0);
     for (k, (image, points, theta)) in approach.frames.iter().enumerate() {
         let result = estimator.process(image, Some(points));
         let estimate = result.estimate.as_ref().unwrap_or_else(|e| panic!("frame {k}: {e}"));
@@ -456,7 +457,8 @@ fn tracking_follows_the_families_along_an_approach() {
         }
         let pairs: Vec<usize> = result.pairs().iter().map(|p| p.0).collect();
         // A tracked frame labels no family the frame before did not (a family the tracker
-        // loses waits for the next detection); every detection labels the first frame's.
+        // loses waits for the next detection); a detection labels every family the first
+        // frame did, and may label one the first frame's noise hid.
         match (&labels, &first_labels) {
             (Some(previous), _) if result.tracked => {
                 assert!(
@@ -464,12 +466,19 @@ fn tracking_follows_the_families_along_an_approach() {
                     "frame {k}: {pairs:?} after {previous:?}"
                 )
             }
-            (_, Some(first)) => assert_eq!(&pairs, first, "frame {k}: a detection's labels changed"),
+            (_, Some(first)) => {
+                assert!(
+                    first.iter().all(|p| pairs.contains(p)),
+                    "frame {k}: {pairs:?}, first {first:?}"
+                );
+                detections += 1;
+                more += usize::from(pairs.len() > first.len());
+            }
             _ => first_labels = Some(pairs.clone()),
         }
         labels = Some(pairs);
     }
-    println!("tracking: {tracked}/59 frames tracked, worst theta error {worst:.4} deg");
+    println!("tracking: {tracked}/59 frames tracked, worst theta error {worst:.4} deg, {more} of {detections} detections labelled a family the first frame missed");
     // A family that has lost half its segments since it was detected (they leave the
     // image as the camera approaches) sends a frame back to detection, by design.
     assert!(tracked >= 50, "only {tracked} of 59 frames tracked");
@@ -692,9 +701,13 @@ fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
     let (mean_bias, n16) = bias_at_goal(&mut teach(&trial.mean_frame()), &later, &a);
     eprintln!("R_bar bias at the goal: one desired frame {single_bias:.3} deg ({n1} frames), mean of {TEACH_FRAMES} {mean_bias:.3} deg ({n16} frames)");
     assert!(n1 >= 20 && n16 >= 20, "R_bar in {n1} and {n16} of 24 frames");
-    // Measured 0.257 and 0.072 degrees (the loop's rotation criterion is 0.05).
-    assert!(single_bias > 0.2, "one desired frame: {single_bias} deg");
-    assert!(mean_bias < 0.1, "mean of {TEACH_FRAMES}: {mean_bias} deg");
+    // Measured 0.154 and 0.009 degrees (the loop's rotation criterion is 0.05); with the
+    // sensor's noise drawn by a ziggurat before, 0.257 and 0.072.
+    assert!(single_bias > 0.1, "one desired frame: {single_bias} deg");
+    assert!(
+        mean_bias < 0.1 && mean_bias < single_bias / 2.0,
+        "mean of {TEACH_FRAMES}: {mean_bias} deg"
+    );
 }
 
 #[test]

@@ -25,7 +25,10 @@
 //! and are tracked into that frame like the last frame's. The join is at a fixed frame,
 //! waiting for the thread if it is not done, so a sequence gives the same results however
 //! the threads are timed. A frame with no family left to track (the first, or after a
-//! loss) is detected in the frame: answered late rather than not at all. One whose target
+//! loss) is detected in the frame: answered late rather than not at all; so is one whose
+//! tracked families give `R_bar` only by a worse mode than the last frame's (mode (c) left
+//! after mode (b): it can be tenths of a degree off), the tracked answer standing if the
+//! detection does no better. One whose target
 //! points are not all measured is not (the pipeline says so, [`Need::Later`]: its signals
 //! cannot be valid, so nothing waits for its `R_bar`); it launches its detection beside.
 //! With `beside_when_lost` a frame with nothing to track waits for the detection beside
@@ -232,12 +235,22 @@ impl Estimator {
             None => None,
         };
         self.tracked_frames = 0;
+        self.detect_unless_worse(image, g_px.as_ref(), partial)
+    }
+
+    /// Detect `image` from scratch; the `tracked` frame stands if the detection gives no
+    /// `R_bar`, or a worse mode (a detection that misses an off-plane family the tracker
+    /// kept would leave mode (c), the least precise, to be tracked until the next
+    /// detection).
+    fn detect_unless_worse(
+        &mut self,
+        image: &GrayImage,
+        g_px: Option<&Mat3>,
+        tracked: Option<FrameResult>,
+    ) -> FrameResult {
         let kept = self.last.clone();
-        let detected = self.detect(image, g_px.as_ref());
-        // The tracked frame stands if the detection gives no R_bar, or a worse mode (a
-        // detection that misses an off-plane family the tracker kept would leave mode (c),
-        // the least precise, to be tracked until the next detection).
-        match partial {
+        let detected = self.detect(image, g_px);
+        match tracked {
             Some(result) if mode_rank(&detected) < mode_rank(&result) => {
                 self.last = kept;
                 result
@@ -269,6 +282,14 @@ impl Estimator {
                 self.pending = None;
                 self.tracked_frames = 0;
                 return self.detect(image, g_px.as_ref());
+            }
+            // Tracking kept R_bar by a worse mode than the last frame's (a family lost, mode
+            // (c) left): detected here, the tracked frame standing if the detection does no
+            // better.
+            Some((result, _)) if need == Need::Now && !keeps_mode(&result, last_mode) => {
+                self.pending = None;
+                self.tracked_frames = 0;
+                return self.detect_unless_worse(image, g_px.as_ref(), Some(result));
             }
             _ => {}
         }
