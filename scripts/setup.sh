@@ -29,4 +29,4 @@ rustup component list --installed 2>/dev/null | grep -q clippy || rustup compone
 # Every crate of Cargo.lock, for every platform: the architecture test reads the resolved
 # graph with `cargo metadata --offline`, which a build alone (this platform's crates) does
 # not make possible on a fresh machine. Quiet when all are there already.
-cargo fetch --locked --quiet
+cargo fetch --locked --quiet --manifest-path "$(dirname "$0")/../Cargo.toml"

@@ -439,7 +439,7 @@ impl Approach {
 }
 
 /// [`Approach`] with the stage detecting in the frame that needs it: most frames after the
-/// first are tracked, the labels never change (a tracked frame may only lose a family until
+/// first are tracked, no label is lost or changed (a tracked frame may only lose a family until
 /// the next detection, and a detection labels every family the first frame did, and may
 /// find one it missed) and `theta_bar` stays within 0.1 degree.
 #[test]
@@ -688,7 +688,7 @@ fn teaching_from_the_mean_of_frames_takes_the_noise_out_of_the_goal() {
     // Trial 11 of the seed-1 pixel study: a 315 px camera, the floor world's oblique line
     // families, sensor noise 2 gray levels. Every frame is compared with the desired one,
     // so the desired frame's own noise is a bias at the goal that no averaging over later
-    // frames removes; the mean of 16 desired frames has about a quarter of it.
+    // frames removes; the mean of 16 desired frames has a small part of it.
     use avs::closed_loop::TEACH_FRAMES;
     let trial = TrialAtGoal::new(11);
     let a = trial.camera.true_intrinsics().matrix();

@@ -18,8 +18,8 @@
 //!    [`AntiAliasing::ExactArea`], a block that sees one surface gets each pixel's mean
 //!    albedo from the exact areas of its texture's pieces instead (`coverage`).
 //! 3. **Light and sensor** ([`sensor`]): smooth illumination over the world (uneven light),
-//!    gain and offset, vignetting, Gaussian PSF, Gaussian plus signal-dependent noise (a
-//!    normal quantized to 2^16 levels, drawn by table look-up), rounding to 8 bits. Deterministic for a seed and a frame index.
+//!    gain and offset, vignetting, Gaussian PSF, Gaussian plus signal-dependent noise
+//!    (a normal quantized to 2^16 levels, drawn by table look-up), rounding to 8 bits. Deterministic for a seed and a frame index.
 
 mod coverage;
 mod light;

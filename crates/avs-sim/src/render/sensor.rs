@@ -148,7 +148,7 @@ fn add_noise(values: &mut [f64], deviations: &[f64], rng: &mut impl RngCore) {
 
 /// The standard normal's quantiles at the middles of `2^16` bins of equal probability,
 /// `z_i = Phi^-1((i + 1/2) / 2^16)`, scaled to unit variance (the midpoints alone give
-/// 0.9997): a draw that picks one with 16 uniform bits is a standard normal draw
+/// 0.99998): a draw that picks one with 16 uniform bits is a standard normal draw
 /// quantized into bins of probability `2^-16` (steps of 0.00004 sigma at the centre), with
 /// mean 0, variance 1, and tails cut at 4.32 sigma, which a normal passes once in 65,000
 /// draws (five pixels of a 640x480 frame).
@@ -310,7 +310,7 @@ mod tests {
         // The 97.5% point of the standard normal is 1.959964 (bin 63897 holds p = 0.975).
         let i = (0.975 * n as f64) as usize;
         assert!((q[i] - 1.959_964).abs() < 2e-4, "97.5% quantile {}", q[i]);
-        // The tails stop at the last bin's middle: Phi^-1(1 - 2^-17) = 4.324 (times 1.0002).
+        // The tails stop at the last bin's middle: Phi^-1(1 - 2^-17) = 4.3249 (times 1.00001).
         assert!((q[n - 1] - 4.325).abs() < 0.002, "largest draw {}", q[n - 1]);
     }
 }

@@ -114,8 +114,8 @@ pub struct Params {
     /// Tracking: detect from scratch at least every this many frames (0: never while
     /// tracking succeeds).
     pub redetect_every: usize,
-    /// Tracking: a detection (periodic, or of a frame whose families were lost) runs on its
-    /// own thread beside the control path, and its families join the tracking this many
+    /// Tracking: a detection (periodic, or of a frame that lost a family but keeps its mode
+    /// of `R_bar`) runs on its own thread beside the control path, and its families join the tracking this many
     /// frames after the frame it was launched on, whatever the threads' timing (`0`: the
     /// frame is detected on the spot, and waits for it).
     pub detect_beside: usize,

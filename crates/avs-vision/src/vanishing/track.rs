@@ -18,7 +18,8 @@
 //!
 //! **Detection beside the control path.** A detection costs about ten times a tracked
 //! frame. With `detect_beside = D > 0` it does not hold up a frame that tracking still
-//! answers (the periodic detection, or a family lost while the rest gives `R_bar`): the
+//! answers (the periodic detection, or a family lost while the rest gives `R_bar` by as
+//! good a mode): the
 //! frame is answered from the tracked families, the detection of it runs on its own
 //! thread, and `D` frames
 //! later its labelled families replace the tracked ones (unless theirs is a worse mode)
@@ -269,29 +270,29 @@ impl Estimator {
         let last_mode = self.last.as_ref().map(|t| t.mode);
         let tracked = self.track(image, g_px.as_ref());
         self.tracked_frames += 1;
-        match tracked {
+        let tracked = match tracked {
             Some((result, complete)) if !due && (complete || keeps_mode(&result, last_mode)) => {
                 self.struggling = false;
                 return result;
             }
-            // Nothing to track: detected here, unless asked to wait; and when waiting, not
-            // again since a frame waited (the families a detection found could not be
-            // followed into the next frame: fast motion, blur), or the loop would wait
-            // frame after frame.
-            None if need == Need::Now && (!self.params.beside_when_lost || self.struggling) => {
-                self.pending = None;
-                self.tracked_frames = 0;
-                return self.detect(image, g_px.as_ref());
-            }
-            // Tracking kept R_bar by a worse mode than the last frame's (a family lost, mode
-            // (c) left): detected here, the tracked frame standing if the detection does no
-            // better.
-            Some((result, _)) if need == Need::Now && !keeps_mode(&result, last_mode) => {
-                self.pending = None;
-                self.tracked_frames = 0;
-                return self.detect_unless_worse(image, g_px.as_ref(), Some(result));
-            }
-            _ => {}
+            other => other,
+        };
+        // Detected here: a frame with nothing to track, unless asked to wait, and when
+        // waiting, not again since a frame waited (the families a detection found could not
+        // be followed into the next frame: fast motion, blur), or the loop would wait frame
+        // after frame; and a frame whose tracking kept `R_bar` by a worse mode than the last
+        // frame's (a family lost, mode (c) left), the tracked answer standing if the
+        // detection does no better. A detection still running beside (`D > 1`) is dropped,
+        // as the detection in the frame is the newer.
+        let detect_here = need == Need::Now
+            && match &tracked {
+                None => !self.params.beside_when_lost || self.struggling,
+                Some((result, _)) => !keeps_mode(result, last_mode),
+            };
+        if detect_here {
+            self.pending = None;
+            self.tracked_frames = 0;
+            return self.detect_unless_worse(image, g_px.as_ref(), tracked.map(|(result, _)| result));
         }
         if self.pending.is_none() {
             self.launch(image, g_px);
