@@ -13,7 +13,11 @@ use criterion::{criterion_group, criterion_main, Criterion};
 fn bench_render(c: &mut Criterion) {
     let scenario = Scenario::load("default").expect("built-in");
     let world = scenario.world().expect("world");
-    let params = scenario.render_params();
+    // 16 samples on every edge pixel, whatever the default (exact areas are measured below).
+    let params = avs_sim::RenderParams {
+        anti_aliasing: avs_sim::AntiAliasing::Samples,
+        ..scenario.render_params()
+    };
     let start = scenario.initial_desired_from_camera().inverse() * world.desired_from_world;
     let mut group = c.benchmark_group("render");
     for (w, h) in common::SIZES {

@@ -37,9 +37,11 @@ fn disks(radius: f64) -> TargetKind {
     }
 }
 
+/// `spp` samples on every edge pixel.
 fn exact(spp: u32) -> RenderParams {
     RenderParams {
         samples_per_pixel: spp,
+        anti_aliasing: AntiAliasing::Samples,
         ..RenderParams::default()
     }
 }

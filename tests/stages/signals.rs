@@ -268,6 +268,7 @@ fn rendered_frames_give_depth_ratios_to_a_tenth_of_a_percent() {
         41,
         RenderParams {
             samples_per_pixel: 64,
+            anti_aliasing: avs_sim::AntiAliasing::Samples,
             ..RenderParams::default()
         },
         "rendered, noise-free",

@@ -279,6 +279,7 @@ fn rotation_surrogate_over_random_poses_noise_free() {
         11,
         RenderParams {
             samples_per_pixel: 64,
+            anti_aliasing: avs_sim::AntiAliasing::Samples,
             ..RenderParams::default()
         },
     );
