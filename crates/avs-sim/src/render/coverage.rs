@@ -54,6 +54,18 @@ impl PlaneInCamera {
     fn at(&self, s: [f64; 2]) -> Vec3 {
         self.origin + self.axes[0] * s[0] + self.axes[1] * s[1]
     }
+
+    /// The plane as `n . X = d` with `d > 0`, `n` of unit length (`None`: the camera is
+    /// on it).
+    pub(super) fn facing(&self) -> Option<(Vec3, f64)> {
+        let n = self.axes[0].cross(&self.axes[1]).normalize();
+        let d = n.dot(&self.origin);
+        match d {
+            d if d > 0.0 => Some((n, d)),
+            d if d < 0.0 => Some((-n, -d)),
+            _ => None,
+        }
+    }
 }
 
 /// One block, as [`Coverage::mean_albedo`] needs it.

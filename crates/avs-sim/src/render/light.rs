@@ -162,16 +162,74 @@ pub(super) struct Patch {
 }
 
 impl Patch {
-    /// Illumination at `(u, v)` in the rectangle.
+    /// The patch along the row of the rectangle at `v`: the biquadratic
+    /// `sum_y l_y(y) sum_x values[y][x] l_x(x)` with its sum over `y` taken once, so that
+    /// each corner of the row costs one quadratic in `x`.
     #[inline]
-    pub(super) fn at(&self, u: f64, v: f64) -> f32 {
-        let bx = lagrange((u - self.origin.0) * self.scale.0);
+    pub(super) fn row(&self, v: f64) -> PatchRow {
         let by = lagrange((v - self.origin.1) * self.scale.1);
-        let mut field = 0.0;
+        let mut weights = [0.0; 3];
         for (row, wy) in self.values.iter().zip(by) {
-            field += wy * (row[0] * bx[0] + row[1] * bx[1] + row[2] * bx[2]);
+            for (w, value) in weights.iter_mut().zip(row) {
+                *w += wy * value;
+            }
         }
-        clamp(field)
+        PatchRow {
+            origin: self.origin.0,
+            scale: self.scale.0,
+            weights,
+        }
+    }
+}
+
+impl Patch {
+    /// For the column of pixels between the corners `u_left` and `u_right`: the patch
+    /// summed over those two corners along `x`, a quarter of it, per node along `y`
+    /// (`sum_x values[y][x] (l_x(x_left) + l_x(x_right)) / 4`). With [`Patch::rows`] it
+    /// gives each pixel's mean over its four corners ([`pixel_mean`]).
+    #[inline]
+    pub(super) fn column(&self, (u_left, u_right): (f64, f64)) -> [f64; 3] {
+        let x = |u: f64| (u - self.origin.0) * self.scale.0;
+        let (left, right) = (lagrange(x(u_left)), lagrange(x(u_right)));
+        self.values.map(|row| {
+            0.25 * (row[0] * (left[0] + right[0]) + row[1] * (left[1] + right[1]) + row[2] * (left[2] + right[2]))
+        })
+    }
+
+    /// For the row of pixels between the corners `v_top` and `v_bottom`: the basis along
+    /// `y` summed over those two corners (`l_y(y_top) + l_y(y_bottom)`).
+    #[inline]
+    pub(super) fn rows(&self, (v_top, v_bottom): (f64, f64)) -> [f64; 3] {
+        let y = |v: f64| (v - self.origin.1) * self.scale.1;
+        let (top, bottom) = (lagrange(y(v_top)), lagrange(y(v_bottom)));
+        [top[0] + bottom[0], top[1] + bottom[1], top[2] + bottom[2]]
+    }
+}
+
+/// A pixel's illumination from a [`Patch`]: its mean over the pixel's four corners, from
+/// the pixel's column ([`Patch::column`]) and row ([`Patch::rows`]); the biquadratic is
+/// linear in its values, so this is the mean of the patch at the four corners (to
+/// rounding, and unless the floor at [`MIN_ILLUMINATION`] cuts a corner).
+#[inline]
+pub(super) fn pixel_mean(column: &[f64; 3], rows: &[f64; 3]) -> f32 {
+    clamp(column[0] * rows[0] + column[1] * rows[1] + column[2] * rows[2])
+}
+
+/// A [`Patch`] along one row ([`Patch::row`]).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PatchRow {
+    origin: f64,
+    scale: f64,
+    /// The field's weights of the Lagrange basis along `x` on this row.
+    weights: [f64; 3],
+}
+
+impl PatchRow {
+    /// Illumination at `u` on the row.
+    #[inline]
+    pub(super) fn at(&self, u: f64) -> f32 {
+        let bx = lagrange((u - self.origin) * self.scale);
+        clamp(self.weights[0] * bx[0] + self.weights[1] * bx[1] + self.weights[2] * bx[2])
     }
 }
 

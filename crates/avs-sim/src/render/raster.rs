@@ -14,7 +14,7 @@
 //! ```
 
 use super::coverage::{Block, Coverage, PlaneInCamera};
-use super::light::LightField;
+use super::light::{pixel_mean, LightField, Patch};
 use super::{AntiAliasing, RenderParams};
 use crate::hash::{splitmix64, GOLDEN_GAMMA};
 use crate::world::{Albedo, Over, Surface, World};
@@ -46,6 +46,9 @@ struct Prepared<'a> {
     corners_in_camera: [Vec3; 4],
     /// Its plane in camera coordinates, for exact-area shading.
     plane: PlaneInCamera,
+    /// The same plane as `n . X = d` with `d > 0` (`None`: the camera is on it): a point
+    /// `X` with `n . X > d` lies beyond the plane along its ray.
+    facing: Option<(Vec3, f64)>,
     /// The pixel rectangle `[u0, u1] x [v0, v1]` its part beyond the near plane projects
     /// into, widened by [`BOX_MARGIN_PX`] (`None`: wholly behind it): a tile outside it
     /// cannot see the surface.
@@ -80,6 +83,9 @@ pub struct Sample {
     pub depth: f64,
 }
 
+/// How far beyond a plane, relative to its distance from the camera, a polygon must lie
+/// to be known hidden by it (far above the rounding of a clipped vertex).
+const BEYOND_MARGIN: f64 = 1e-9;
 /// Most vertices a quad can have after clipping by five planes (each adds at most one).
 const MAX_CLIPPED: usize = 9;
 
@@ -95,6 +101,22 @@ impl Polygon {
         let mut vertices = [Vec3::zeros(); MAX_CLIPPED];
         vertices[..4].copy_from_slice(quad);
         Polygon { vertices, len: 4 }
+    }
+
+    /// The smallest depth (`z`) of its vertices.
+    fn min_depth(&self) -> f64 {
+        self.vertices[..self.len]
+            .iter()
+            .map(|x| x[2])
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Whether every vertex lies beyond the plane `n . X = d` (`d > 0`) along its ray, by
+    /// a relative [`BEYOND_MARGIN`] (a polygon touching the plane is not beyond it).
+    fn beyond(&self, (n, d): &(Vec3, f64)) -> bool {
+        self.vertices[..self.len]
+            .iter()
+            .all(|x| n.dot(x) > d * (1.0 + BEYOND_MARGIN))
     }
 
     /// Sutherland-Hodgman against the half-space `h . X >= c`.
@@ -155,6 +177,10 @@ impl<'a> Scene<'a> {
             .map(|s| {
                 let n = s.normal();
                 let corners_in_camera = s.corners().map(|c| camera_from_world.transform_point(&c));
+                let plane = PlaneInCamera {
+                    origin: camera_from_world.transform_point(&s.center),
+                    axes: s.axes.map(|e| camera_from_world.rotation * e),
+                };
                 Prepared {
                     surface: s,
                     num: n.dot(&(s.center - origin)),
@@ -163,10 +189,8 @@ impl<'a> Scene<'a> {
                     dir: [m.transpose() * s.axes[0], m.transpose() * s.axes[1]],
                     image_box: image_box(&a, &corners_in_camera),
                     corners_in_camera,
-                    plane: PlaneInCamera {
-                        origin: camera_from_world.transform_point(&s.center),
-                        axes: s.axes.map(|e| camera_from_world.rotation * e),
-                    },
+                    facing: plane.facing(),
+                    plane,
                 }
             })
             .collect();
@@ -217,8 +241,8 @@ impl<'a> Scene<'a> {
         ]
     }
 
-    /// The smallest depth of surface `index` inside a frustum (`None`: not in it).
-    fn min_depth_in(&self, index: usize, planes: &[(Vec3, f64); 5]) -> Option<f64> {
+    /// The part of surface `index` inside a frustum (`None`: none of it).
+    fn clipped(&self, index: usize, planes: &[(Vec3, f64); 5]) -> Option<Polygon> {
         let mut poly = Polygon::from_quad(&self.prepared[index].corners_in_camera);
         for (h, c) in planes {
             poly = poly.clip(h, *c);
@@ -226,7 +250,12 @@ impl<'a> Scene<'a> {
                 return None;
             }
         }
-        poly.vertices[..poly.len].iter().map(|x| x[2]).min_by(f64::total_cmp)
+        Some(poly)
+    }
+
+    /// The smallest depth of surface `index` inside a frustum (`None`: not in it).
+    fn min_depth_in(&self, index: usize, planes: &[(Vec3, f64); 5]) -> Option<f64> {
+        self.clipped(index, planes).map(|poly| poly.min_depth())
     }
 
     /// The candidates among `candidates` whose surface meets the frustum through the pixel
@@ -385,11 +414,12 @@ impl<'a> Scene<'a> {
     ///
     /// One surface `S` is seen through the whole rectangle when the rays through its four
     /// corners all meet `S` (inside its border by [`PINNED_MARGIN_M`]) and every other
-    /// candidate inside the rectangle's frustum lies deeper than the deepest of those hits:
-    /// the footprint on `S`'s plane is the convex quadrilateral of the four hits, inside
-    /// `S`'s convex rectangle, and depth is affine on a plane, so extreme at the footprint's
-    /// vertices. Every ray of the rectangle then sees what [`Scene::hit_among`] finds: `S`,
-    /// at the same depth. `S` shows one albedo there if no edge reaches into the footprint's
+    /// candidate's part inside the rectangle's frustum lies deeper than the deepest of
+    /// those hits or wholly beyond `S`'s plane: the footprint on `S`'s plane is the convex
+    /// quadrilateral of the four hits, inside `S`'s convex rectangle, so every ray of the
+    /// frustum meets `S` before anything beyond its plane, and depth is affine on a plane,
+    /// so extreme at the footprint's vertices. Every ray of the rectangle then sees what
+    /// [`Scene::hit_among`] finds: `S`, at the same depth. `S` shows one albedo there if no edge reaches into the footprint's
     /// bounding box ([`Surface::uniform_over`]).
     fn pin(&self, (u0, u1, v0, v1): (f64, f64, f64, f64), candidates: &[Candidate]) -> Pin {
         if candidates.is_empty() {
@@ -414,8 +444,15 @@ impl<'a> Scene<'a> {
         }
         let deepest = a.depth.max(b.depth).max(c.depth).max(d.depth);
         let planes = self.frustum(u0, u1, v0, v1);
+        let facing = self.prepared[s].facing;
+        // A surface whose part in the frustum lies wholly beyond `S`'s plane is hidden by
+        // `S`, which fills the frustum.
         let in_front = |k: &Candidate| {
-            k.index != s && k.min_depth <= deepest && self.min_depth_in(k.index, &planes).is_some_and(|m| m <= deepest)
+            k.index != s
+                && k.min_depth <= deepest
+                && self
+                    .clipped(k.index, &planes)
+                    .is_some_and(|poly| poly.min_depth() <= deepest && !facing.is_some_and(|plane| poly.beyond(&plane)))
         };
         if candidates.iter().any(in_front) {
             return Pin::Mixed;
@@ -451,6 +488,18 @@ enum Pin {
     On(usize),
     /// Not shown to be one surface.
     Mixed,
+}
+
+/// How the pixels of a block are lit ([`Band::shade_block`]).
+#[derive(Debug, Clone, Copy)]
+enum PixelLight {
+    /// By the mean of their corners' illumination in the lattice.
+    Corners,
+    /// Evenly (`1`): the sky, or no uneven light.
+    Even,
+    /// By the block's patch: its mean over each pixel's corners ([`super::light::pixel_mean`]),
+    /// without the inner corners.
+    Patch(Patch),
 }
 
 /// Where a ray meets the scene.
@@ -740,31 +789,75 @@ impl<'a> Band<'a> {
         for y0 in (0..th).step_by(BLOCK) {
             for x0 in (c0..c0 + tw).step_by(BLOCK) {
                 let (x1, y1) = ((x0 + BLOCK).min(c0 + tw), (y0 + BLOCK).min(th));
-                let (pin, squares) = self.block_corners(x0, x1, y0, y1);
-                self.shade_block((x0, x1, y0, y1), (pin, &squares), rows);
+                let rect = (x0, x1, y0, y1);
+                let pin = self.pin(rect);
+                let (squares, light) = self.block_corners(rect, pin);
+                self.shade_block(rect, (pin, &squares, &light), rows);
             }
         }
+    }
+
+    /// What the block of columns `x0..x1` and band rows `y0..y1` sees ([`Scene::pin`];
+    /// [`Pin::Mixed`] when the corners are cast one ray each).
+    fn pin(&self, (x0, x1, y0, y1): Rect) -> Pin {
+        if self.corner_mode != Corners::ProveBlocks {
+            return Pin::Mixed;
+        }
+        let (u0, u1) = (x0 as f64 - 0.5, x1 as f64 - 0.5);
+        let (v0, v1) = ((self.r0 + y0) as f64 - 0.5, (self.r0 + y1) as f64 - 0.5);
+        self.scene.pin((u0, u1, v0, v1), &self.candidates)
     }
 
     /// Shade the pixels of the block of columns `x0..x1` and band rows `y0..y1` from the
     /// corner lattice: a pixel whose four corners agree is uniform, any other gets the
     /// [`Rooks`] samples, cast at the block's one surface when it has one (looking up only
-    /// what its square of the block shows).
-    fn shade_block(&self, (x0, x1, y0, y1): Rect, (pin, squares): (Pin, &Squares), rows: &mut [f32]) {
+    /// what its square of the block shows). Each pixel is lit by the mean of its corners'
+    /// illumination, taken from the lattice or, for a block lit as a whole, from its
+    /// patch or the even light ([`PixelLight`]).
+    fn shade_block(
+        &self,
+        (x0, x1, y0, y1): Rect,
+        (pin, squares, light): (Pin, &Squares, &PixelLight),
+        rows: &mut [f32],
+    ) {
         let stride = self.w + 1;
         let corners = &self.corners;
+        // Each column's share of a patch ([`Patch::column`]).
+        let mut columns = [[0.0; 3]; BLOCK];
+        if let PixelLight::Patch(patch) = light {
+            for (column, c) in columns.iter_mut().zip(x0..x1) {
+                *column = patch.column((c as f64 - 0.5, c as f64 + 0.5));
+            }
+        }
         for j in y0..y1 {
+            let r = self.r0 + j;
+            let patch_rows = match light {
+                PixelLight::Patch(patch) => patch.rows((r as f64 - 0.5, r as f64 + 0.5)),
+                _ => [0.0; 3],
+            };
             for c in x0..x1 {
                 let k = j * stride + c;
-                let (a, b, cc, d) = (corners[k], corners[k + 1], corners[k + stride], corners[k + stride + 1]);
-                let illum = (a.1 + b.1 + cc.1 + d.1) * 0.25;
-                let r = self.r0 + j;
+                let four = || (corners[k], corners[k + 1], corners[k + stride], corners[k + stride + 1]);
+                let illum = match light {
+                    PixelLight::Corners => {
+                        let (a, b, cc, d) = four();
+                        (a.1 + b.1 + cc.1 + d.1) * 0.25
+                    }
+                    PixelLight::Even => 1.0,
+                    PixelLight::Patch(_) => pixel_mean(&columns[c - x0], &patch_rows),
+                };
                 let albedo = match pin {
                     _ if self.exact => self.exact_albedo[(j - y0) * (x1 - x0) + c - x0],
                     Pin::Sky => self.scene.sky,
                     Pin::Uniform(_, albedo) => albedo,
                     _ if self.rooks.n <= 1 => self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo,
-                    _ if a.0 == b.0 && a.0 == cc.0 && a.0 == d.0 => a.0,
+                    _ if {
+                        let (a, b, cc, d) = four();
+                        a.0 == b.0 && a.0 == cc.0 && a.0 == d.0
+                    } =>
+                    {
+                        corners[k].0
+                    }
                     Pin::On(s) => {
                         let over = squares[(j - y0) / SUB_BLOCK][(c - x0) / SUB_BLOCK];
                         self.rooks
@@ -822,24 +915,23 @@ impl<'a> Band<'a> {
     }
 
     /// Fill the corners of the block of columns `x0..x1` and band rows `y0..y1` (corners
-    /// `x0..=x1`, `y0..=y1`, less those its left and upper neighbours filled), and say what
-    /// the block sees ([`Scene::pin`]): a uniform block's corners are its one albedo at its
+    /// `x0..=x1`, `y0..=y1`, less those its left and upper neighbours filled), for a block
+    /// that sees `pin` ([`Scene::pin`]), and say what each of its squares shows and how its
+    /// pixels are lit: a uniform block's corners are its one albedo at its
     /// surface's depth, a pinned one's are cast at its surface alone, any other's are one
     /// ray each among the tile's candidates that meet the block ([`Scene::meeting`]).
     /// Either way each corner holds what its own ray gives, except the inner corners of a
-    /// block shaded by exact areas, which only its own pixels would read (they hold 0).
-    fn block_corners(&mut self, x0: usize, x1: usize, y0: usize, y1: usize) -> (Pin, Squares) {
+    /// block whose pixels read neither albedo nor light from them (its own pixels are the
+    /// only ones that would): one albedo or exact areas, and the even light or a patch
+    /// ([`PixelLight`]). Of those only the corners its right and lower neighbours share are
+    /// filled (and the inner corners of a block shaded by exact areas hold albedo 0).
+    fn block_corners(&mut self, (x0, x1, y0, y1): Rect, pin: Pin) -> (Squares, PixelLight) {
         let stride = self.w + 1;
         let first_i = if x0 == 0 { 0 } else { x0 + 1 };
         let first_j = if y0 == 0 { 0 } else { y0 + 1 };
         let r0 = self.r0;
         let corner = move |i: usize, j: usize| (i as f64 - 0.5, (r0 + j) as f64 - 0.5);
         let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
-        let pin = if self.corner_mode == Corners::ProveBlocks {
-            self.scene.pin((u0, u1, v0, v1), &self.candidates)
-        } else {
-            Pin::Mixed
-        };
         if pin == Pin::Mixed {
             if self.corner_mode == Corners::ProveBlocks {
                 self.scene
@@ -874,8 +966,20 @@ impl<'a> Band<'a> {
         // footprint holds the corner too).
         let square_of =
             |i: usize, j: usize| squares[((j - y0) / SUB_BLOCK).min(SUBS - 1)][((i - x0) / SUB_BLOCK).min(SUBS - 1)];
+        let pixel_light = match (pin, &patch) {
+            _ if !lit => PixelLight::Even,
+            (Pin::Sky, _) => PixelLight::Even,
+            (_, Some(patch)) => PixelLight::Patch(*patch),
+            _ => PixelLight::Corners,
+        };
+        // A block whose pixels read neither albedo nor light from its corners fills only
+        // those its right and lower neighbours share.
+        let albedo_from_corners = !self.exact && matches!(pin, Pin::On(_) | Pin::Mixed);
+        let inner = albedo_from_corners || matches!(pixel_light, PixelLight::Corners);
         for j in first_j..=y1 {
-            for i in first_i..=x1 {
+            let patch_row = patch.as_ref().map(|p| p.row(corner(x0, j).1));
+            let columns = if inner || j == y1 { first_i..=x1 } else { x1..=x1 };
+            for i in columns {
                 let (u, v) = corner(i, j);
                 // The depth is read only by the light: infinite (unlit by the field) where
                 // it is not needed, without uneven light or with a patch.
@@ -903,14 +1007,14 @@ impl<'a> Band<'a> {
                         (sample.albedo, sample.depth)
                     }
                 };
-                let illumination = match &patch {
-                    Some(patch) => patch.at(u, v),
+                let illumination = match &patch_row {
+                    Some(row) => row.at(u),
                     None => self.light.at(u, v, depth),
                 };
                 self.corners[j * stride + i] = (albedo, illumination);
             }
         }
-        (pin, squares)
+        (squares, pixel_light)
     }
 }
 
