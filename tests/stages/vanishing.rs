@@ -5,7 +5,7 @@
 //! The true `A` appears here only to compare: `A^-1 v` is a 3D direction, and the angle
 //! between the estimated and the true direction is the error of a vanishing point.
 
-use avs_core::geometry::{Mat3, Pose, Vec3};
+use avs_core::geometry::{Mat3, PixelPoint, Pose, Vec3};
 use avs_sim::oracle::{visible_family_lengths, Truth};
 use avs_sim::world::{Layout, World};
 use avs_sim::{render, RenderParams, TrueCamera};
@@ -741,6 +741,75 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
     assert!(worst < 0.05, "{worst} deg");
 }
 
+/// Detections of a frame with nothing to track that keep failing are paced while the view
+/// holds (a camera held for want of `R_bar`): of 40 featureless frames, those detected are
+/// the first, then one after waits of 1, 3, 7 and at most `max_retry_wait` (9) frames; the
+/// others say when the next detection is. A frame whose target points moved by more than a
+/// pixel, or that sees the target where the last failed frame did not, is detected at
+/// once, and a rendered view after the featureless ones has `R_bar` on its first frame.
+/// With `max_retry_wait = 0` every frame is detected.
+#[test]
+fn detections_that_keep_failing_are_paced_while_the_view_holds() {
+    let world = alcove(7);
+    let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
+    let (reference, model, params) = teach(&world, &camera);
+    let blank = image::GrayImage::from_pixel(640, 480, image::Luma([128]));
+    let detected = |estimator: &mut Estimator, frames: usize, target: Option<&[PixelPoint; 4]>| {
+        (0..frames)
+            .filter(|_| {
+                let result = estimator.process(&blank, target);
+                assert!(result.estimate.is_err(), "a featureless frame has no R_bar");
+                !matches!(result.estimate, Err(VanishingError::Retrying { .. }))
+            })
+            .count()
+    };
+    let mut estimator = Estimator::new(reference.clone(), params.clone());
+    let mut frames = Vec::new();
+    for k in 0..40 {
+        if !matches!(
+            estimator.process(&blank, None).estimate,
+            Err(VanishingError::Retrying { .. })
+        ) {
+            frames.push(k);
+        }
+    }
+    assert_eq!(frames, [0, 1, 3, 7, 15, 25, 35], "the frames detected");
+    // The target's points seen where the last failed frame saw none: detected at once;
+    // then held, paced again; moved by 2 px, detected at once.
+    let desired = reference.target.expect("the reference saw the target");
+    assert_eq!(
+        detected(&mut estimator, 1, Some(&desired)),
+        1,
+        "the target came into view"
+    );
+    assert_eq!(
+        detected(&mut estimator, 8, Some(&desired)),
+        3,
+        "held: paced again (0, 1, 3)"
+    );
+    let moved = desired.map(|p| PixelPoint::new(p.u + 2.0, p.v));
+    assert_eq!(detected(&mut estimator, 1, Some(&moved)), 1, "the target moved 2 px");
+    // A view with lines after the featureless ones: R_bar at once.
+    let image = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 1);
+    let points = fiducial::teach(&image, &model, None, &fiducial::Params::default())
+        .unwrap()
+        .points;
+    let result = estimator.process(&image, Some(&points));
+    assert!(
+        result.estimate.is_ok(),
+        "the rendered view: {:?}",
+        result.estimate.err()
+    );
+    let mut every = Estimator::new(
+        reference,
+        Params {
+            max_retry_wait: 0,
+            ..params
+        },
+    );
+    assert_eq!(detected(&mut every, 20, None), 20, "max_retry_wait = 0");
+}
+
 /// A family the tracker loses while the rest still gives `R_bar` by mode (a) or (b) does
 /// not send the frame to a full detection (which a family lost frame after frame would do
 /// every frame); the next periodic detection finds it again.
@@ -821,9 +890,10 @@ fn a_family_lost_by_the_tracker_waits_for_the_periodic_detection() {
 
 /// [`Approach`] through the whole chain, with the target painted out of its first frames
 /// (a uniform box over the plate): those frames cannot give valid signals, so their
-/// vanishing points are not waited for. Each is tracked or launches a detection beside the
-/// control path, never one in the frame (the first frame, with nothing to track, would be
-/// detected in it if its `R_bar` were needed). From the first frame with the target back,
+/// vanishing points are not waited for. Each is tracked, launches a detection beside the
+/// control path or waits for the next (detections that failed are paced), never one in
+/// the frame (the first frame, with nothing to track, would be detected in it if its
+/// `R_bar` were needed). From the first frame with the target back,
 /// every frame has `R_bar` within 0.1 degree; waiting for detections when lost
 /// (`beside_when_lost`), that first frame waits too (the frames before it did not wait,
 /// so tracking is not failing), and every frame after it has `R_bar`.
@@ -851,7 +921,11 @@ fn a_frame_without_the_target_does_not_wait_for_its_vanishing_points() {
             let vanishing = out.vanishing.expect("the desired image gave a reference");
             if k < first_answered {
                 assert!(
-                    vanishing.tracked || matches!(vanishing.estimate, Err(VanishingError::Detecting { .. })),
+                    vanishing.tracked
+                        || matches!(
+                            vanishing.estimate,
+                            Err(VanishingError::Detecting { .. } | VanishingError::Retrying { .. })
+                        ),
                     "frame {k}: detected in the frame ({:?})",
                     vanishing.estimate.map(|e| e.mode)
                 );

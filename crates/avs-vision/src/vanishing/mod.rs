@@ -125,6 +125,13 @@ pub struct Params {
     /// frame (answered late rather than not at all, the better choice when a detection
     /// fits in the frame period). A frame without its four points never waits.
     pub beside_when_lost: bool,
+    /// Tracking: after a detection of a frame with no family left to track that gave no
+    /// `R_bar`, how many such frames pass before the next detection: none after the first
+    /// failure, then 1, 3, 7, ... (doubling), at most this many (`0`: every such frame is
+    /// detected). A camera held for want of `R_bar` keeps seeing the scene a detection
+    /// failed on; a frame whose target points moved by more than a pixel since the last
+    /// failure, or came into or out of view, is detected at once.
+    pub max_retry_wait: usize,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).
     pub prior_tolerance: f64,
@@ -167,6 +174,7 @@ impl Default for Params {
             redetect_every: 10,
             detect_beside: 1,
             beside_when_lost: false,
+            max_retry_wait: 9,
             prior_tolerance: 10.0,
             prior_max_age: 30,
             start_tolerance: 60.0,
@@ -212,6 +220,13 @@ pub enum VanishingError {
     #[error("the line families are being detected beside the control path ({frames_left} frames to go)")]
     Detecting {
         /// Frames until its families join the tracking.
+        frames_left: usize,
+    },
+    /// No family is tracked, the last detections of such frames gave no `R_bar`, and the
+    /// next is due in a few frames ([`Params::max_retry_wait`]).
+    #[error("no line family to track, and the last detection found none to use: the next in {frames_left} frames")]
+    Retrying {
+        /// Frames until the next detection.
         frames_left: usize,
     },
     /// The estimate is not a conjugate rotation (a bad match or a bad measurement).

@@ -37,6 +37,13 @@
 //! while tracking is failing (since a frame waited, none was answered by tracking alone:
 //! blur or fast motion, where each frame needs its own detection), so the loop holds one
 //! frame per episode, not one in two.
+//!
+//! **Detections that keep failing are paced.** After a detection of a frame with nothing to
+//! track that gives no `R_bar`, the next such frame is detected, then the stage waits 1, 3,
+//! 7, ... frames (doubling, at most `max_retry_wait`) between detections while the view
+//! holds (the target's points within [`SAME_VIEW_PX`] of where the last failed frame saw
+//! them, or unseen in both): a camera held for want of `R_bar` sees the scene the detection
+//! failed on. A frame between is answered [`VanishingError::Retrying`].
 
 use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
@@ -87,7 +94,26 @@ pub struct Estimator {
     /// Whether tracking is failing: since a frame had nothing to track and waited for a
     /// detection beside the control path, no frame was answered from tracking alone.
     struggling: bool,
+    /// Detections in a row of frames with nothing to track that gave no `R_bar`, where
+    /// the last of them saw the target, and how many such frames still pass before the
+    /// next ([`Params::max_retry_wait`]).
+    retries: Retries,
 }
+
+/// The pacing of detections while they keep failing ([`Params::max_retry_wait`]).
+#[derive(Debug, Clone, Copy, Default)]
+struct Retries {
+    failures: u32,
+    /// Where the last failed detection's frame saw the target's points (`None`: it did
+    /// not see them all).
+    target: Option<[PixelPoint; 4]>,
+    wait: usize,
+}
+
+/// How far a target point may move from where the last failed detection's frame saw it
+/// for the frame to count as the same view, px: far above the noise of a held camera's
+/// points (hundredths of a pixel), far below a moving camera's motion.
+const SAME_VIEW_PX: f64 = 1.0;
 
 /// A detection running on its own thread, with what its frame's labelling needs.
 #[derive(Debug, Clone)]
@@ -100,6 +126,9 @@ struct Pending {
     prior: Option<(Mat3, usize)>,
     /// Frames until it joins the tracking.
     frames_left: usize,
+    /// Whether its frame had nothing to track (a failure then paces the next detections,
+    /// [`Params::max_retry_wait`]).
+    lost: bool,
 }
 
 /// The families a detection thread found (`None`: none, the detection failed), once it is
@@ -176,6 +205,7 @@ impl Estimator {
             tracked_frames: 0,
             pending: None,
             struggling: false,
+            retries: Retries::default(),
         }
     }
 
@@ -190,6 +220,7 @@ impl Estimator {
         self.prior = None;
         self.pending = None;
         self.struggling = false;
+        self.retries = Retries::default();
     }
 
     /// Process one frame. `target` is the current frame's `O_1..O_4` when all four are
@@ -235,8 +266,71 @@ impl Estimator {
             Some((result, _)) => Some(result),
             None => None,
         };
+        if partial.is_none() {
+            if let Some(waiting) = self.wait_to_retry(g_px.as_ref()) {
+                return waiting;
+            }
+        }
         self.tracked_frames = 0;
-        self.detect_unless_worse(image, g_px.as_ref(), partial)
+        let nothing_tracked = partial.is_none();
+        let result = self.detect_unless_worse(image, g_px.as_ref(), partial);
+        if nothing_tracked {
+            self.count_detection(result.estimate.is_ok(), g_px.as_ref());
+        }
+        result
+    }
+
+    /// The answer to a frame with nothing to track while detections keep failing and the
+    /// next is not due ([`Params::max_retry_wait`]; `None`: detect it). A frame that sees
+    /// the target where the last failed one did not, or not where it did (a point moved
+    /// by more than [`SAME_VIEW_PX`]), or no longer sees it, ends the waits: the view
+    /// changed.
+    fn wait_to_retry(&mut self, g_px: Option<&Mat3>) -> Option<FrameResult> {
+        let changed = match (self.target_seen(g_px), self.retries.target) {
+            (Some(now), Some(then)) => now
+                .iter()
+                .zip(&then)
+                .any(|(a, b)| (a.u - b.u).hypot(a.v - b.v) > SAME_VIEW_PX),
+            (None, None) => false,
+            _ => true,
+        };
+        if changed {
+            self.retries = Retries::default();
+        }
+        if self.retries.wait == 0 {
+            return None;
+        }
+        self.retries.wait -= 1;
+        let frames_left = self.retries.wait + 1;
+        Some(self.failed(VanishingError::Retrying { frames_left }))
+    }
+
+    /// Count a detection of a frame with nothing to track: one with `R_bar` ends the
+    /// waits, one without lengthens them (0, 1, 3, 7, ... frames, at most
+    /// [`Params::max_retry_wait`]).
+    fn count_detection(&mut self, found: bool, g_px: Option<&Mat3>) {
+        if found {
+            self.retries = Retries::default();
+            return;
+        }
+        let failures = self.retries.failures.saturating_add(1);
+        let doubled = (1usize << (failures - 1).min(usize::BITS - 2)) - 1;
+        self.retries = Retries {
+            failures,
+            target: self.target_seen(g_px),
+            wait: doubled.min(self.params.max_retry_wait),
+        };
+    }
+
+    /// The reference's target points as a frame with the target homography `g_px` sees
+    /// them.
+    fn target_seen(&self, g_px: Option<&Mat3>) -> Option<[PixelPoint; 4]> {
+        let (desired, g) = (self.reference.target?, g_px?);
+        let mut seen = desired;
+        for (point, p) in seen.iter_mut().zip(&desired) {
+            *point = apply(g, (p.u, p.v))?;
+        }
+        Some(seen)
     }
 
     /// Detect `image` from scratch; the `tracked` frame stands if the detection gives no
@@ -277,6 +371,11 @@ impl Estimator {
             }
             other => other,
         };
+        if tracked.is_none() {
+            if let Some(waiting) = self.wait_to_retry(g_px.as_ref()) {
+                return waiting;
+            }
+        }
         // Detected here: a frame with nothing to track, unless asked to wait, and when
         // waiting, not again since a frame waited (the families a detection found could not
         // be followed into the next frame: fast motion, blur), or the loop would wait frame
@@ -292,10 +391,15 @@ impl Estimator {
         if detect_here {
             self.pending = None;
             self.tracked_frames = 0;
-            return self.detect_unless_worse(image, g_px.as_ref(), tracked.map(|(result, _)| result));
+            let nothing_tracked = tracked.is_none();
+            let result = self.detect_unless_worse(image, g_px.as_ref(), tracked.map(|(result, _)| result));
+            if nothing_tracked {
+                self.count_detection(result.estimate.is_ok(), g_px.as_ref());
+            }
+            return result;
         }
         if self.pending.is_none() {
-            self.launch(image, g_px);
+            self.launch(image, g_px, tracked.is_none());
             self.tracked_frames = 0;
         }
         match tracked {
@@ -314,7 +418,7 @@ impl Estimator {
 
     /// Start detecting `image` on its own thread. If no thread can be had, the detection
     /// ends without families (its slot filled by the dropped guard), as a failed one does.
-    fn launch(&mut self, image: &GrayImage, g_px: Option<Mat3>) {
+    fn launch(&mut self, image: &GrayImage, g_px: Option<Mat3>, lost: bool) {
         let found = Slot::default();
         let (image, params, s, guard) = (
             image.clone(),
@@ -335,6 +439,7 @@ impl Estimator {
             g_px,
             prior: self.prior,
             frames_left: self.params.detect_beside,
+            lost,
         });
     }
 
@@ -349,6 +454,9 @@ impl Estimator {
             return;
         };
         let Some(found) = pending.found.wait() else {
+            if pending.lost {
+                self.count_detection(false, pending.g_px.as_ref());
+            }
             return;
         };
         let (tracked, prior) = (self.last.take(), self.prior);
@@ -363,6 +471,9 @@ impl Estimator {
             &self.params,
         );
         let detected = self.finish(found, labels, pending.g_px.as_ref(), false, None);
+        if pending.lost {
+            self.count_detection(detected.estimate.is_ok(), pending.g_px.as_ref());
+        }
         // Mode (c)'s prior: the detection's `R_bar` (as old as its frame) or the one before,
         // whichever is younger.
         let age = self.params.detect_beside;
