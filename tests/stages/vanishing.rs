@@ -743,63 +743,76 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
 
 /// Detections of a frame with nothing to track that keep failing are paced while the view
 /// holds (a camera held for want of `R_bar`): of 40 featureless frames, those detected are
-/// the first, then one after waits of 1, 3, 7 and at most `max_retry_wait` (9) frames; the
-/// others say when the next detection is. A frame whose target points moved by more than a
-/// pixel, or that sees the target where the last failed frame did not, is detected at
-/// once, and a rendered view after the featureless ones has `R_bar` on its first frame.
-/// With `max_retry_wait = 0` every frame is detected.
+/// the first two, then one after waits of 1, 3, 7 and at most `max_retry_wait` (9) frames;
+/// the others say when the next detection is. A frame whose target points moved by more
+/// than a pixel, or that sees the target where the last failed frame did not, is detected
+/// at once, and a rendered view during a wait has `R_bar` on its first frame. The same
+/// with the detection in the frame (`detect_beside = 0`) and with lost frames waiting for
+/// the detection beside them (`beside_when_lost`, whose first failure is counted when the
+/// detection joins). With `max_retry_wait = 0` every frame is detected.
 #[test]
 fn detections_that_keep_failing_are_paced_while_the_view_holds() {
     let world = alcove(7);
     let camera = TrueCamera::new(640, 480, [820.0, 2.0, 800.0, 325.0, 236.0]);
     let (reference, model, params) = teach(&world, &camera);
     let blank = image::GrayImage::from_pixel(640, 480, image::Luma([128]));
+    let paced =
+        |result: &avs_vision::vanishing::FrameResult| matches!(result.estimate, Err(VanishingError::Retrying { .. }));
     let detected = |estimator: &mut Estimator, frames: usize, target: Option<&[PixelPoint; 4]>| {
         (0..frames)
             .filter(|_| {
                 let result = estimator.process(&blank, target);
                 assert!(result.estimate.is_err(), "a featureless frame has no R_bar");
-                !matches!(result.estimate, Err(VanishingError::Retrying { .. }))
+                !paced(&result)
             })
             .count()
     };
-    let mut estimator = Estimator::new(reference.clone(), params.clone());
-    let mut frames = Vec::new();
-    for k in 0..40 {
-        if !matches!(
-            estimator.process(&blank, None).estimate,
-            Err(VanishingError::Retrying { .. })
-        ) {
-            frames.push(k);
-        }
-    }
-    assert_eq!(frames, [0, 1, 3, 7, 15, 25, 35], "the frames detected");
-    // The target's points seen where the last failed frame saw none: detected at once;
-    // then held, paced again; moved by 2 px, detected at once.
-    let desired = reference.target.expect("the reference saw the target");
-    assert_eq!(
-        detected(&mut estimator, 1, Some(&desired)),
-        1,
-        "the target came into view"
-    );
-    assert_eq!(
-        detected(&mut estimator, 8, Some(&desired)),
-        3,
-        "held: paced again (0, 1, 3)"
-    );
-    let moved = desired.map(|p| PixelPoint::new(p.u + 2.0, p.v));
-    assert_eq!(detected(&mut estimator, 1, Some(&moved)), 1, "the target moved 2 px");
-    // A view with lines after the featureless ones: R_bar at once.
     let image = render(&world, &camera, &world.desired_from_world, &RenderParams::default(), 1);
     let points = fiducial::teach(&image, &model, None, &fiducial::Params::default())
         .unwrap()
         .points;
-    let result = estimator.process(&image, Some(&points));
-    assert!(
-        result.estimate.is_ok(),
-        "the rendered view: {:?}",
-        result.estimate.err()
-    );
+    let desired = reference.target.expect("the reference saw the target");
+    let moved = desired.map(|p| PixelPoint::new(p.u + 2.0, p.v));
+    let ways = [
+        ("beside", params.clone()),
+        ("in the frame", in_frame(params.clone())),
+        (
+            "waiting when lost",
+            Params {
+                beside_when_lost: true,
+                ..params.clone()
+            },
+        ),
+    ];
+    for (way, params) in ways {
+        let mut estimator = Estimator::new(reference.clone(), params);
+        let frames: Vec<usize> = (0..40).filter(|_| !paced(&estimator.process(&blank, None))).collect();
+        assert_eq!(frames, [0, 1, 3, 7, 15, 25, 35], "{way}: the frames detected");
+        // The target's points seen where the last failed frame saw none: detected at
+        // once; then held, paced again; moved by 2 px, detected at once.
+        assert_eq!(
+            detected(&mut estimator, 1, Some(&desired)),
+            1,
+            "{way}: the target came into view"
+        );
+        assert_eq!(
+            detected(&mut estimator, 8, Some(&desired)),
+            3,
+            "{way}: held, paced again (0, 1, 3)"
+        );
+        assert_eq!(
+            detected(&mut estimator, 2, Some(&moved)),
+            2,
+            "{way}: moved 2 px, then its retry"
+        );
+        // A wait of one frame is running: a view with lines ends it, with R_bar at once.
+        let result = estimator.process(&image, Some(&points));
+        assert!(
+            result.estimate.is_ok(),
+            "{way}: the rendered view: {:?}",
+            result.estimate.err()
+        );
+    }
     let mut every = Estimator::new(
         reference,
         Params {

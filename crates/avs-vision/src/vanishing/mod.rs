@@ -127,10 +127,11 @@ pub struct Params {
     pub beside_when_lost: bool,
     /// Tracking: after a detection of a frame with no family left to track that gave no
     /// `R_bar`, how many such frames pass before the next detection: none after the first
-    /// failure, then 1, 3, 7, ... (doubling), at most this many (`0`: every such frame is
-    /// detected). A camera held for want of `R_bar` keeps seeing the scene a detection
-    /// failed on; a frame whose target points moved by more than a pixel since the last
-    /// failure, or came into or out of view, is detected at once.
+    /// failure, then 1, 3, 7, ... (`2^k - 1`), at most this many (`0`: every such frame is
+    /// detected, as recorded frames want). A camera held for want of `R_bar` keeps seeing
+    /// the scene a detection failed on; a frame whose target points moved by more than a
+    /// pixel since the last failure, or came into or out of view, is detected at once
+    /// (while the target stays unseen the view counts as held).
     pub max_retry_wait: usize,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).

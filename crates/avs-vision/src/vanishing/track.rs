@@ -40,7 +40,7 @@
 //!
 //! **Detections that keep failing are paced.** After a detection of a frame with nothing to
 //! track that gives no `R_bar`, the next such frame is detected, then the stage waits 1, 3,
-//! 7, ... frames (doubling, at most `max_retry_wait`) between detections while the view
+//! 7, ... frames (`2^k - 1`, at most `max_retry_wait`) between detections while the view
 //! holds (the target's points within [`SAME_VIEW_PX`] of where the last failed frame saw
 //! them, or unseen in both): a camera held for want of `R_bar` sees the scene the detection
 //! failed on. A frame between is answered [`VanishingError::Retrying`].
@@ -95,8 +95,8 @@ pub struct Estimator {
     /// detection beside the control path, no frame was answered from tracking alone.
     struggling: bool,
     /// Detections in a row of frames with nothing to track that gave no `R_bar`, where
-    /// the last of them saw the target, and how many such frames still pass before the
-    /// next ([`Params::max_retry_wait`]).
+    /// the last of them saw the target (if it did), and how many such frames still pass
+    /// before the next ([`Params::max_retry_wait`]).
     retries: Retries,
 }
 
