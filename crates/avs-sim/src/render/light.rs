@@ -167,7 +167,7 @@ impl Patch {
     /// each corner of the row costs one quadratic in `x`.
     #[inline]
     pub(super) fn row(&self, v: f64) -> PatchRow {
-        let by = lagrange((v - self.origin.1) * self.scale.1);
+        let by = lagrange(self.y(v));
         let mut weights = [0.0; 3];
         for (row, wy) in self.values.iter().zip(by) {
             for (w, value) in weights.iter_mut().zip(row) {
@@ -180,17 +180,14 @@ impl Patch {
             weights,
         }
     }
-}
 
-impl Patch {
     /// For the column of pixels between the corners `u_left` and `u_right`: the patch
     /// summed over those two corners along `x`, a quarter of it, per node along `y`
     /// (`sum_x values[y][x] (l_x(x_left) + l_x(x_right)) / 4`). With [`Patch::rows`] it
     /// gives each pixel's mean over its four corners ([`pixel_mean`]).
     #[inline]
     pub(super) fn column(&self, (u_left, u_right): (f64, f64)) -> [f64; 3] {
-        let x = |u: f64| (u - self.origin.0) * self.scale.0;
-        let (left, right) = (lagrange(x(u_left)), lagrange(x(u_right)));
+        let (left, right) = (lagrange(self.x(u_left)), lagrange(self.x(u_right)));
         self.values.map(|row| {
             0.25 * (row[0] * (left[0] + right[0]) + row[1] * (left[1] + right[1]) + row[2] * (left[2] + right[2]))
         })
@@ -200,9 +197,20 @@ impl Patch {
     /// `y` summed over those two corners (`l_y(y_top) + l_y(y_bottom)`).
     #[inline]
     pub(super) fn rows(&self, (v_top, v_bottom): (f64, f64)) -> [f64; 3] {
-        let y = |v: f64| (v - self.origin.1) * self.scale.1;
-        let (top, bottom) = (lagrange(y(v_top)), lagrange(y(v_bottom)));
+        let (top, bottom) = (lagrange(self.y(v_top)), lagrange(self.y(v_bottom)));
         [top[0] + bottom[0], top[1] + bottom[1], top[2] + bottom[2]]
+    }
+
+    /// The patch's coordinate `x in [0, 1]` across the rectangle at `u`.
+    #[inline]
+    fn x(&self, u: f64) -> f64 {
+        (u - self.origin.0) * self.scale.0
+    }
+
+    /// Its coordinate `y in [0, 1]` down the rectangle at `v`.
+    #[inline]
+    fn y(&self, v: f64) -> f64 {
+        (v - self.origin.1) * self.scale.1
     }
 }
 

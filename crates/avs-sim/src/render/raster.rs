@@ -799,13 +799,19 @@ impl<'a> Band<'a> {
 
     /// What the block of columns `x0..x1` and band rows `y0..y1` sees ([`Scene::pin`];
     /// [`Pin::Mixed`] when the corners are cast one ray each).
-    fn pin(&self, (x0, x1, y0, y1): Rect) -> Pin {
+    fn pin(&self, rect: Rect) -> Pin {
         if self.corner_mode != Corners::ProveBlocks {
             return Pin::Mixed;
         }
-        let (u0, u1) = (x0 as f64 - 0.5, x1 as f64 - 0.5);
-        let (v0, v1) = ((self.r0 + y0) as f64 - 0.5, (self.r0 + y1) as f64 - 0.5);
-        self.scene.pin((u0, u1, v0, v1), &self.candidates)
+        self.scene.pin(self.pixel_rectangle(rect), &self.candidates)
+    }
+
+    /// The pixel rectangle `[u0, u1] x [v0, v1]` of the block of columns `x0..x1` and band
+    /// rows `y0..y1`, between its outer corners.
+    fn pixel_rectangle(&self, (x0, x1, y0, y1): Rect) -> (f64, f64, f64, f64) {
+        let corner = |i: usize, j: usize| (i as f64 - 0.5, (self.r0 + j) as f64 - 0.5);
+        let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
+        (u0, u1, v0, v1)
     }
 
     /// Shade the pixels of the block of columns `x0..x1` and band rows `y0..y1` from the
@@ -837,7 +843,12 @@ impl<'a> Band<'a> {
             };
             for c in x0..x1 {
                 let k = j * stride + c;
+                // The pixel's four corners, read only where they are needed.
                 let four = || (corners[k], corners[k + 1], corners[k + stride], corners[k + stride + 1]);
+                let agree = || {
+                    let (a, b, cc, d) = four();
+                    a.0 == b.0 && a.0 == cc.0 && a.0 == d.0
+                };
                 let illum = match light {
                     PixelLight::Corners => {
                         let (a, b, cc, d) = four();
@@ -851,13 +862,7 @@ impl<'a> Band<'a> {
                     Pin::Sky => self.scene.sky,
                     Pin::Uniform(_, albedo) => albedo,
                     _ if self.rooks.n <= 1 => self.scene.sample_among(c as f64, r as f64, &self.candidates).albedo,
-                    _ if {
-                        let (a, b, cc, d) = four();
-                        a.0 == b.0 && a.0 == cc.0 && a.0 == d.0
-                    } =>
-                    {
-                        corners[k].0
-                    }
+                    _ if agree() => corners[k].0,
                     Pin::On(s) => {
                         let over = squares[(j - y0) / SUB_BLOCK][(c - x0) / SUB_BLOCK];
                         self.rooks
@@ -931,7 +936,7 @@ impl<'a> Band<'a> {
         let first_j = if y0 == 0 { 0 } else { y0 + 1 };
         let r0 = self.r0;
         let corner = move |i: usize, j: usize| (i as f64 - 0.5, (r0 + j) as f64 - 0.5);
-        let ((u0, v0), (u1, v1)) = (corner(x0, y0), corner(x1, y1));
+        let (u0, u1, v0, v1) = self.pixel_rectangle((x0, x1, y0, y1));
         if pin == Pin::Mixed {
             if self.corner_mode == Corners::ProveBlocks {
                 self.scene

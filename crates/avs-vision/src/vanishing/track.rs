@@ -272,12 +272,7 @@ impl Estimator {
             }
         }
         self.tracked_frames = 0;
-        let nothing_tracked = partial.is_none();
-        let result = self.detect_unless_worse(image, g_px.as_ref(), partial);
-        if nothing_tracked {
-            self.count_detection(result.estimate.is_ok(), g_px.as_ref());
-        }
-        result
+        self.detect_unless_worse(image, g_px.as_ref(), partial)
     }
 
     /// The answer to a frame with nothing to track while detections keep failing and the
@@ -336,7 +331,8 @@ impl Estimator {
     /// Detect `image` from scratch; the `tracked` frame stands if the detection gives no
     /// `R_bar`, or a worse mode (a detection that misses an off-plane family the tracker
     /// kept would leave mode (c), the least precise, to be tracked until the next
-    /// detection).
+    /// detection). With nothing tracked, the detection paces the next ones
+    /// ([`Self::count_detection`]).
     fn detect_unless_worse(
         &mut self,
         image: &GrayImage,
@@ -345,6 +341,9 @@ impl Estimator {
     ) -> FrameResult {
         let kept = self.last.clone();
         let detected = self.detect(image, g_px);
+        if tracked.is_none() {
+            self.count_detection(detected.estimate.is_ok(), g_px);
+        }
         match tracked {
             Some(result) if mode_rank(&detected) < mode_rank(&result) => {
                 self.last = kept;
@@ -391,12 +390,7 @@ impl Estimator {
         if detect_here {
             self.pending = None;
             self.tracked_frames = 0;
-            let nothing_tracked = tracked.is_none();
-            let result = self.detect_unless_worse(image, g_px.as_ref(), tracked.map(|(result, _)| result));
-            if nothing_tracked {
-                self.count_detection(result.estimate.is_ok(), g_px.as_ref());
-            }
-            return result;
+            return self.detect_unless_worse(image, g_px.as_ref(), tracked.map(|(result, _)| result));
         }
         if self.pending.is_none() {
             self.launch(image, g_px, tracked.is_none());
