@@ -57,13 +57,13 @@ pub fn detect(
     }
     match &model.kind {
         ModelKind::Disks { polarity, fits, marked } => {
-            let dots = DotModel {
-                model,
-                desired: fits,
-                polarity: *polarity,
-                marked: *marked,
-            };
-            detect_disks(image, &dots, params, reference.unwrap_or(&model.points))
+            match DotModel::new(model, fits, *polarity, *marked) {
+                Some(dots) => detect_disks(image, &dots, params, reference.unwrap_or(&model.points)),
+                // No homography or conic to predict the dots with: nothing fits.
+                None => Err(TargetError::NotFound {
+                    candidates: blobs(image, *polarity, params)?.len(),
+                }),
+            }
         }
         ModelKind::Marker { dictionary, id, .. } => marker::detect_marker(image, *dictionary, *id),
     }
@@ -148,13 +148,15 @@ impl Blob {
     }
 }
 
-/// How far four measured ellipses (in label order) are from the `predicted` ones: `None`
-/// if inconsistent beyond the tolerances, else a score (lower is better). `log_scale_range`
-/// bounds the mean log size ratio (measured over predicted, a fourth of the log of the
-/// determinant ratio), `max_residual` each ellipse's deviation from that mean, `max_shape`
-/// each one's shape mismatch.
+/// How far four measured ellipses (in label order) are from the predicted ones
+/// (`predicted(k)`, computed only as far as needed): `None` if inconsistent beyond the
+/// tolerances, else a score (lower is better). `log_scale_range` bounds the mean log size
+/// ratio (measured over predicted, a fourth of the log of the determinant ratio),
+/// `max_residual` each ellipse's deviation from that mean, `max_shape` each one's shape
+/// mismatch. An ellipse of the wrong shape ends the test at once: most quadruples of
+/// clutter fail at their first dot.
 fn conic_consistency(
-    predicted: &[Matrix2<f64>; 4],
+    predicted: impl Fn(usize) -> Option<Matrix2<f64>>,
     covariances: &[Matrix2<f64>; 4],
     log_scale_range: (f64, f64),
     max_residual: f64,
@@ -163,16 +165,16 @@ fn conic_consistency(
     let mut logs = [0.0; 4];
     let mut shape = 0.0;
     for k in 0..4 {
-        let m = predicted[k].try_inverse()? * covariances[k];
+        let m = predicted(k)?.try_inverse()? * covariances[k];
         let det = m.determinant();
         if !(det > 0.0) {
             return None;
         }
-        logs[k] = 0.25 * det.ln();
         let s = m.trace() / (2.0 * det.sqrt()) - 1.0;
         if s > max_shape {
             return None;
         }
+        logs[k] = 0.25 * det.ln();
         shape += s;
     }
     let mean = logs.iter().sum::<f64>() / 4.0;
@@ -199,11 +201,11 @@ fn layout_consistency(
 ) -> Option<f64> {
     let plate = layout.corners.map(|(x, y)| PixelPoint::new(x, y));
     let h = square_to_quad(centers)? * square_to_quad(&plate)?.try_inverse()?;
-    let mut predicted = [Matrix2::zeros(); 4];
-    for (p, &corner) in predicted.iter_mut().zip(&layout.corners) {
-        *p = ellipse_from_conic(&avs_core::geometry::conic::image_conic(&h, corner, layout.radius)?)?.1;
-    }
-    conic_consistency(&predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
+    let predicted = |k: usize| {
+        let conic = avs_core::geometry::conic::image_conic(&h, layout.corners[k], layout.radius)?;
+        Some(ellipse_from_conic(&conic)?.1)
+    };
+    conic_consistency(predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
 }
 
 /// The cyclic labellings `s` of four dots in convex order (label `k` is dot `(k + s) % 4`)
@@ -245,22 +247,20 @@ pub(crate) fn equally_good(scores: &[(usize, f64)]) -> Vec<usize> {
         .collect()
 }
 
-/// [`conic_consistency`] against the taught dots: their desired-image conics carried by
-/// the homography of the desired points onto `centers` (in label order).
+/// [`conic_consistency`] against the taught dots: their desired-image conics `C*_k`
+/// carried by the homography `G` of the desired points onto `centers` (in label order),
+/// `G^-T C*_k G^-1`.
 fn model_consistency(
-    model: &TargetModel,
-    desired: &[DiskFit; 4],
+    dots: &DotModel,
     centers: &[PixelPoint; 4],
     covariances: &[Matrix2<f64>; 4],
     tolerances: ((f64, f64), f64, f64),
 ) -> Option<f64> {
-    let g_inv = model.homography_to(centers)?.try_inverse()?;
-    let mut predicted = [Matrix2::zeros(); 4];
-    for k in 0..4 {
-        let c = g_inv.transpose() * desired[k].conic()? * g_inv;
-        predicted[k] = ellipse_from_conic(&c)?.1;
-    }
-    conic_consistency(&predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
+    // G = (square to frame) (square to desired)^-1, as `TargetModel::homography_to`.
+    let g_inv = (square_to_quad(centers)? * dots.square_from_desired).try_inverse()?;
+    let g_inv_t = g_inv.transpose();
+    let predicted = |k: usize| Some(ellipse_from_conic(&(g_inv_t * dots.conics[k] * g_inv))?.1);
+    conic_consistency(predicted, covariances, tolerances.0, tolerances.1, tolerances.2)
 }
 
 /// Two blobs can be two of the dots when their metric distances lie within these factors
@@ -282,11 +282,10 @@ pub(crate) fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option
     let (mu, mv) = points
         .iter()
         .fold((0.0, 0.0), |a, &i| (a.0 + centers[i].u / 4.0, a.1 + centers[i].v / 4.0));
-    let mut idx = points;
-    idx.sort_by(|&a, &b| {
-        let ang = |i: usize| (centers[i].v - mv).atan2(centers[i].u - mu);
-        ang(a).total_cmp(&ang(b))
-    });
+    let angle = points.map(|i| pseudo_angle(centers[i].u - mu, centers[i].v - mv));
+    let mut order = [0, 1, 2, 3];
+    order.sort_by(|&a, &b| angle[a].total_cmp(&angle[b]));
+    let idx = order.map(|k| points[k]);
     for k in 0..4 {
         let (p0, p1, p2) = (centers[idx[k]], centers[idx[(k + 1) % 4]], centers[idx[(k + 2) % 4]]);
         let cross = (p1.u - p0.u) * (p2.v - p1.v) - (p1.v - p0.v) * (p2.u - p1.u);
@@ -295,6 +294,23 @@ pub(crate) fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option
         }
     }
     Some(idx)
+}
+
+/// A strictly increasing function of `atan2(dy, dx)` on `(-pi, pi]` with the same cut (the
+/// negative `x` axis, `-0.0` below it as for `atan2`), without a transcendental call:
+/// `dx / (|dx| + |dy|)` runs from 1 to -1 over each half-plane. In `[-2, 2]`; 0 at the
+/// origin (whose order is never used: a vertex at the centroid is not strictly convex).
+fn pseudo_angle(dx: f64, dy: f64) -> f64 {
+    let sum = dx.abs() + dy.abs();
+    if !(sum > 0.0) {
+        return 0.0;
+    }
+    let r = dx / sum;
+    if dy.is_sign_negative() {
+        r - 1.0
+    } else {
+        1.0 - r
+    }
 }
 
 /// The range of metric distances (each dot from another in its ellipse metric) that two
@@ -324,6 +340,26 @@ struct DotModel<'a> {
     polarity: Polarity,
     /// Whether the `avs target` mark labels the dots.
     marked: bool,
+    /// The inverse of the map of the unit square onto the desired points (every
+    /// candidate's `G` shares it).
+    square_from_desired: Mat3,
+    /// The desired dots' boundary conics `C*_k`.
+    conics: [Mat3; 4],
+}
+
+impl<'a> DotModel<'a> {
+    /// `None` if the desired points or dots are degenerate (no `G` or `C*_k`).
+    fn new(model: &'a TargetModel, desired: &'a [DiskFit; 4], polarity: Polarity, marked: bool) -> Option<Self> {
+        let [c0, c1, c2, c3] = desired.each_ref().map(DiskFit::conic);
+        Some(Self {
+            model,
+            desired,
+            polarity,
+            marked,
+            square_from_desired: square_to_quad(&model.points)?.try_inverse()?,
+            conics: [c0?, c1?, c2?, c3?],
+        })
+    }
 }
 
 /// Two blobs can be two of the dots only if their areas are within this factor (equal
@@ -441,7 +477,7 @@ fn outline_quadruples(
                             let o = [0, 1, 2, 3].map(|k| order[(k + s) % 4]);
                             let c = o.map(|q| cands[q].center);
                             let v = o.map(|q| cands[q].covariance);
-                            model_consistency(dots.model, dots.desired, &c, &v, OUTLINE_TOLERANCES)
+                            model_consistency(dots, &c, &v, OUTLINE_TOLERANCES)
                         })
                         .fold(f64::INFINITY, f64::min);
                     if best.is_finite() {
@@ -464,14 +500,8 @@ fn labelling(image: &GrayImage, dots: &DotModel, fits: &[DiskFit; 4], reference:
     let mut scores: Vec<(usize, f64)> = (0..4)
         .filter_map(|s| {
             let f = [0, 1, 2, 3].map(|k| fits[(k + s) % 4]);
-            model_consistency(
-                dots.model,
-                dots.desired,
-                &f.map(|f| f.center),
-                &f.map(|f| f.covariance),
-                FIT_TOLERANCES,
-            )
-            .map(|score| (s, score))
+            model_consistency(dots, &f.map(|f| f.center), &f.map(|f| f.covariance), FIT_TOLERANCES)
+                .map(|score| (s, score))
         })
         .collect();
     scores.sort_by(|a, b| a.1.total_cmp(&b.1));
@@ -678,5 +708,32 @@ mod tests {
         ];
         assert_eq!(order_convex([0, 1, 2, 3], &pts), Some([3, 2, 0, 1]));
         assert_eq!(order_convex([0, 1, 2, 4], &pts), None);
+    }
+
+    #[test]
+    fn the_pseudo_angle_orders_directions_as_atan2_does() {
+        // Directions all around (both sides of the cut at the negative x axis, the axes
+        // themselves, lengths from 1e-3 to 1e3): any two compare as their atan2 values.
+        let mut dirs: Vec<(f64, f64)> = Vec::new();
+        for i in 0..720 {
+            let a = -std::f64::consts::PI + (i as f64 + 0.5) * std::f64::consts::PI / 360.0;
+            let r = 10f64.powi(i % 7 - 3);
+            dirs.push((r * a.cos(), r * a.sin()));
+        }
+        dirs.extend([
+            (1.0, 0.0),
+            (0.0, 1.0),
+            (-1.0, 0.0),
+            (0.0, -1.0),
+            (-1.0, -0.0),
+            (-2.0, 1e-300),
+        ]);
+        for &(x1, y1) in &dirs {
+            for &(x2, y2) in &dirs {
+                let by_atan2 = y1.atan2(x1).partial_cmp(&y2.atan2(x2));
+                let by_pseudo = pseudo_angle(x1, y1).partial_cmp(&pseudo_angle(x2, y2));
+                assert_eq!(by_atan2, by_pseudo, "({x1}, {y1}) against ({x2}, {y2})");
+            }
+        }
     }
 }
