@@ -87,6 +87,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut params = Params::default();
     params.vanishing.detect_beside = 0;
     params.vanishing.max_retry_wait = 0;
+    params.vanishing.max_retry_wait_unseen = 0;
     let (mut pipeline, taught) = Pipeline::teach(&desired, &TargetPrior::Auto, None, params)
         .map_err(|e| format!("{}: {e}", args.desired.display()))?;
     eprintln!("folder: {}: taught {}", args.desired.display(), taught.model.describe());

@@ -165,6 +165,7 @@ impl Chain {
         let mut params = pipeline::Params::default();
         params.vanishing.detect_beside = 0;
         params.vanishing.max_retry_wait = 0;
+        params.vanishing.max_retry_wait_unseen = 0;
         let (pipeline, taught) = Pipeline::teach(desired, prior, args.choice.points(), params).map_err(|e| {
             let hint = super::choice::how_to_choose(&e, false);
             anyhow::anyhow!("{}: {e}{hint}", args.desired.display())

@@ -475,6 +475,62 @@ fn an_occluded_point_is_lost_for_exactly_those_frames_then_reacquired() {
         .all(|&i| i + 1 >= occluded.start && i <= occluded.end));
 }
 
+/// While a point is hidden and the camera holds, the tracker's searches for the whole
+/// target (each a detection from scratch) come ever further apart: 5 frames after the
+/// first, then waits of 10, 20 and 40 frames (up to 80) while they fail and the tracked
+/// points hold within a pixel; once the camera moves (1 mm a frame, several pixels) they
+/// come every 5 frames again. The hidden point stays lost and the others measured
+/// throughout.
+#[test]
+fn searches_for_a_hidden_point_are_paced_while_the_view_holds() {
+    let (world, model) = symmetric_world(45);
+    let camera = track_camera();
+    let (visible, held, moving) = (8usize, 100usize, 30usize);
+    let pose_at = |i: usize| {
+        let shift = 0.001 * i.saturating_sub(visible + held) as f64;
+        viewing_pose(1.1, 20f64.to_radians(), 0.5, 0.1, (0.01 + shift, 0.005))
+    };
+    let mut hidden = world.clone();
+    let o3 = world.target_points_in_world[2];
+    hidden.add_occluder(o3[0], o3[1], 0.035, 0.03, 0.35);
+    let mut tracker = Tracker::new(reference(&world, &camera, &model), Params::default());
+    let mut searched = Vec::new();
+    for i in 0..visible + held + moving {
+        let scene = if i < visible { &world } else { &hidden };
+        let image = render(scene, &camera, &pose_at(i), &TRACKING_RENDER, i as u64);
+        let before = tracker.detections();
+        let observation = tracker.process(&image).expect("an observation every frame");
+        if tracker.detections() > before {
+            searched.push(i);
+        }
+        let statuses = observation.points.map(|p| p.status);
+        if i > visible {
+            assert!(matches!(statuses[2], PointStatus::Lost(_)), "frame {i}: O_3 is hidden");
+            for k in [0, 1, 3] {
+                assert_eq!(statuses[k], PointStatus::Measured, "frame {i}: O_{}", k + 1);
+            }
+        }
+    }
+    eprintln!("detections from scratch at frames {searched:?}");
+    assert_eq!(searched[0], 0, "the first frame is detected");
+    let gaps: Vec<usize> = searched.windows(2).map(|w| w[1] - w[0]).collect();
+    // While held: the first search about 5 frames after the loss, then 5, 10, 20, 40.
+    let held_searches: Vec<usize> = searched[1..].iter().copied().filter(|&i| i < visible + held).collect();
+    assert_eq!(held_searches.len(), 5, "searches while held: {held_searches:?}");
+    assert!(
+        (visible + 4..=visible + 6).contains(&held_searches[0]),
+        "{held_searches:?}"
+    );
+    assert_eq!(&gaps[1..5], &[5, 10, 20, 40], "gaps while held: {gaps:?}");
+    // Moving: every 5 frames again.
+    let moving_searches: Vec<usize> = searched.iter().copied().filter(|&i| i >= visible + held).collect();
+    assert!(moving_searches.len() >= 5, "searches while moving: {moving_searches:?}");
+    assert!(
+        moving_searches.windows(2).all(|w| w[1] - w[0] == 5),
+        "searches while moving: {moving_searches:?}"
+    );
+}
+
 fn marker_world(seed: u64) -> World {
     marker_world_of(seed, MarkerDictionary::AprilTag36h11, 17)
 }

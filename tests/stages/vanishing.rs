@@ -742,14 +742,16 @@ fn oblique_off_plane_families_of_the_floor_world_are_labelled_at_the_goal() {
 }
 
 /// Detections of a frame with nothing to track that keep failing are paced while the view
-/// holds (a camera held for want of `R_bar`): of 40 featureless frames, those detected are
-/// the first two, then one after waits of 1, 3, 7 and at most `max_retry_wait` (9) frames;
-/// the others say when the next detection is. A frame whose target points moved by more
-/// than a pixel, or that sees the target where the last failed frame did not, is detected
-/// at once, and a rendered view during a wait has `R_bar` on its first frame. The same
-/// with the detection in the frame (`detect_beside = 0`) and with lost frames waiting for
-/// the detection beside them (`beside_when_lost`, whose first failure is counted when the
-/// detection joins). With `max_retry_wait = 0` every frame is detected.
+/// holds (a camera held for want of `R_bar`): of 40 featureless frames that see the
+/// target, those detected are the first two, then one after waits of 1, 3, 7 and at most
+/// `max_retry_wait` (9) frames; of 70 that do not see it, the waits go on doubling (1, 3,
+/// 7, 15, 31, up to `max_retry_wait_unseen`); the others say when the next detection is. A
+/// frame whose target points moved by more than a pixel, or that sees the target where the
+/// last failed frame did not, is detected at once, and a rendered view during a wait has
+/// `R_bar` on its first frame. The same with the detection in the frame (`detect_beside =
+/// 0`) and with lost frames waiting for the detection beside them (`beside_when_lost`,
+/// whose first failure is counted when the detection joins). With both waits `0` every
+/// frame is detected.
 #[test]
 fn detections_that_keep_failing_are_paced_while_the_view_holds() {
     let world = alcove(7);
@@ -785,9 +787,22 @@ fn detections_that_keep_failing_are_paced_while_the_view_holds() {
         ),
     ];
     for (way, params) in ways {
+        let mut seen = Estimator::new(reference.clone(), params.clone());
+        let frames: Vec<usize> = (0..40)
+            .filter(|_| !paced(&seen.process(&blank, Some(&desired))))
+            .collect();
+        assert_eq!(
+            frames,
+            [0, 1, 3, 7, 15, 25, 35],
+            "{way}: the frames detected, target seen"
+        );
         let mut estimator = Estimator::new(reference.clone(), params);
-        let frames: Vec<usize> = (0..40).filter(|_| !paced(&estimator.process(&blank, None))).collect();
-        assert_eq!(frames, [0, 1, 3, 7, 15, 25, 35], "{way}: the frames detected");
+        let frames: Vec<usize> = (0..70).filter(|_| !paced(&estimator.process(&blank, None))).collect();
+        assert_eq!(
+            frames,
+            [0, 1, 3, 7, 15, 31, 63],
+            "{way}: the frames detected, target unseen"
+        );
         // The target's points seen where the last failed frame saw none: detected at
         // once; then held, paced again; moved by 2 px, detected at once.
         assert_eq!(
@@ -813,14 +828,26 @@ fn detections_that_keep_failing_are_paced_while_the_view_holds() {
             result.estimate.err()
         );
     }
+    let no_wait = Params {
+        max_retry_wait: 0,
+        ..params.clone()
+    };
+    let mut every = Estimator::new(reference.clone(), no_wait.clone());
+    assert_eq!(detected(&mut every, 20, Some(&desired)), 20, "max_retry_wait = 0, seen");
+    let mut unseen = Estimator::new(reference.clone(), no_wait.clone());
+    assert_eq!(
+        detected(&mut unseen, 20, None),
+        5,
+        "max_retry_wait = 0, unseen: 0, 1, 3, 7, 15"
+    );
     let mut every = Estimator::new(
         reference,
         Params {
-            max_retry_wait: 0,
-            ..params
+            max_retry_wait_unseen: 0,
+            ..no_wait
         },
     );
-    assert_eq!(detected(&mut every, 20, None), 20, "max_retry_wait = 0");
+    assert_eq!(detected(&mut every, 20, None), 20, "both waits 0, unseen");
 }
 
 /// A family the tracker loses while the rest still gives `R_bar` by mode (a) or (b) does

@@ -15,8 +15,15 @@
 //!    predicted place, so labels never swap.
 //! 4. **Correct** the ellipse centres to projected disk centres (pole of the vanishing line).
 //!
-//! With fewer than two points left the track is dropped, and the next frame is detected
-//! from scratch with the last labelled points as the reference for the labels.
+//! With fewer than two points left the track is dropped, and the frame is detected from
+//! scratch with the last labelled points as the reference for the labels (and, if that
+//! fails, every next frame until the target is found).
+//!
+//! While a point is lost the whole target is searched for now and then (a detection from
+//! scratch, taken if it agrees with the measured points): 5 frames after the loss, then
+//! every 5 frames, and while the searches fail and the points hold within a pixel (a
+//! camera held for want of the lost point sees the same frame) the waits double, up to
+//! [`MAX_SEARCH_EVERY_FRAMES`]. [`Tracker::detections`] counts the detections run.
 //!
 //! A marker is tracked by re-measuring its four edges around the predicted corners; if
 //! that fails it is detected again.
@@ -51,6 +58,12 @@ struct State {
     image_from_model: Option<Mat3>,
     /// Frames since the last full detection attempt while some point is lost.
     frames_since_search: usize,
+    /// Frames from one such search to the next ([`SEARCH_EVERY_FRAMES`], doubled after
+    /// each failed search of a held view, at most [`MAX_SEARCH_EVERY_FRAMES`]).
+    search_every: usize,
+    /// The points at the last failed search (`None`: none since all four were measured,
+    /// or the view changed since).
+    searched: Option<[PixelPoint; 4]>,
 }
 
 /// Detects, then tracks, the target; one [`Observation`] per frame.
@@ -61,6 +74,8 @@ pub struct Tracker {
     state: Option<State>,
     /// Last labelled points, kept when the track is dropped (labels for re-detection).
     last_labelled: Option<[PixelPoint; 4]>,
+    /// Detections from scratch run so far ([`Tracker::detections`]).
+    detections: usize,
 }
 
 impl Tracker {
@@ -71,7 +86,22 @@ impl Tracker {
             params,
             state: None,
             last_labelled: None,
+            detections: 0,
         }
+    }
+
+    /// How many detections from scratch this tracker has run, found or not: the first
+    /// frame's and every re-acquisition, and the searches for the whole target while a
+    /// point is lost. Each costs a full detection (milliseconds in clutter), a tracked
+    /// frame tens of microseconds.
+    pub fn detections(&self) -> usize {
+        self.detections
+    }
+
+    /// [`detect`], counted.
+    fn detect(&mut self, image: &GrayImage, reference: Option<&[PixelPoint; 4]>) -> Result<Detection, TargetError> {
+        self.detections += 1;
+        detect(image, &self.model, &self.params, reference)
     }
 
     /// Forget the track: the next frame is detected from scratch.
@@ -98,7 +128,8 @@ impl Tracker {
     }
 
     fn acquire(&mut self, image: &GrayImage) -> Result<Observation, TargetError> {
-        let found = detect(image, &self.model, &self.params, self.last_labelled.as_ref())?;
+        let reference = self.last_labelled;
+        let found = self.detect(image, reference.as_ref())?;
         Ok(self.start(&found))
     }
 
@@ -112,6 +143,8 @@ impl Tracker {
             relative_area,
             image_from_model: square_to_quad(&found.points),
             frames_since_search: 0,
+            search_every: SEARCH_EVERY_FRAMES,
+            searched: None,
         });
         self.last_labelled = Some(found.points);
         Observation {
@@ -183,7 +216,9 @@ impl Tracker {
     /// this frame, labelled by least rotation from where it just was. Otherwise the new
     /// state (velocities of the points measured in both frames); and while a point is
     /// lost, every [`SEARCH_EVERY_FRAMES`] frames the whole target is detected again and
-    /// taken if it agrees with the measured points to [`AGREE_PX`].
+    /// taken if it agrees with the measured points to [`AGREE_PX`]; while such searches
+    /// fail and the points hold still, the waits between them double (at most
+    /// [`MAX_SEARCH_EVERY_FRAMES`]).
     fn remember(
         &mut self,
         image: &GrayImage,
@@ -193,7 +228,6 @@ impl Tracker {
         points: [PixelPoint; 4],
         observation: Observation,
     ) -> Observation {
-        let params = self.params;
         let measured = fits.each_ref().map(|f| f.is_ok());
         let count = measured.iter().filter(|m| **m).count();
         if count < MIN_TRACKED_POINTS {
@@ -201,7 +235,7 @@ impl Tracker {
             // labelled by least rotation from where it just was.
             self.state = None;
             self.last_labelled = Some(points);
-            if let Ok(found) = detect(image, &self.model, &params, Some(&st.points)) {
+            if let Ok(found) = self.detect(image, Some(&st.points)) {
                 return self.start(&found);
             }
             return observation;
@@ -228,13 +262,21 @@ impl Tracker {
             },
             image_from_model: square_to_quad(&points).or(st.image_from_model),
             frames_since_search: if count == 4 { 0 } else { st.frames_since_search + 1 },
+            search_every: st.search_every,
+            searched: st.searched,
         };
+        // All four measured, or the view moved since the last failed search: searches are
+        // due at the first pace again.
+        if count == 4 || next.searched.is_some_and(|then| !same_view(&then, &points)) {
+            next.search_every = SEARCH_EVERY_FRAMES;
+            next.searched = None;
+        }
         self.last_labelled = Some(points);
         // A point lost for a while may be far from its prediction: look for the whole
         // target now and then, and take it only if it agrees with the measured points.
-        if count < 4 && next.frames_since_search >= SEARCH_EVERY_FRAMES {
+        if count < 4 && next.frames_since_search >= next.search_every {
             next.frames_since_search = 0;
-            if let Ok(found) = detect(image, &self.model, &params, Some(&points)) {
+            if let Ok(found) = self.detect(image, Some(&points)) {
                 let agrees = (0..4)
                     .filter(|&k| measured[k])
                     .all(|k| (found.points[k].u - points[k].u).hypot(found.points[k].v - points[k].v) < AGREE_PX);
@@ -242,6 +284,12 @@ impl Tracker {
                     return self.start(&found);
                 }
             }
+            // Failed: a held camera sees the same frame again, so the next search of this
+            // view waits twice as long.
+            if next.searched.is_some() {
+                next.search_every = (2 * next.search_every).min(MAX_SEARCH_EVERY_FRAMES);
+            }
+            next.searched = Some(points);
         }
         self.state = Some(next);
         observation
@@ -250,10 +298,18 @@ impl Tracker {
 
 /// With fewer measured points than this the track is dropped.
 const MIN_TRACKED_POINTS: usize = 2;
-/// While a point is lost, the whole target is detected again every this many frames,
+/// While a point is lost, the whole target is detected again every this many frames
+/// (each failed search of a view that holds doubles it, up to [`MAX_SEARCH_EVERY_FRAMES`]:
+/// a camera held for want of the lost points keeps seeing what the search failed on),
 const SEARCH_EVERY_FRAMES: usize = 5;
 /// and taken if every measured point is within this of its detection, px.
 const AGREE_PX: f64 = 1.5;
+/// The longest wait between two searches of a held view, frames.
+const MAX_SEARCH_EVERY_FRAMES: usize = 80;
+/// A view holds while every point stays within this of where the last failed search saw
+/// it, px: far above the noise of a held camera's points (hundredths of a pixel), far
+/// below a moving camera's motion.
+const SAME_VIEW_PX: f64 = 1.0;
 /// A disk's fit must lie within this fraction of its minor semi-axis of its prediction,
 const GATE_MINOR_FRACTION: f64 = 0.5;
 /// or within this many pixels.
@@ -506,6 +562,13 @@ fn flood(mask: &mut [u8], stack: &mut Vec<usize>, start: usize, (ww, wh): (usize
         }
     }
     r
+}
+
+/// Whether every point of `now` is within [`SAME_VIEW_PX`] of its place in `then`.
+fn same_view(then: &[PixelPoint; 4], now: &[PixelPoint; 4]) -> bool {
+    then.iter()
+        .zip(now)
+        .all(|(a, b)| (a.u - b.u).hypot(a.v - b.v) <= SAME_VIEW_PX)
 }
 
 /// Every point lost at its prediction (the whole target disappeared).

@@ -131,8 +131,13 @@ pub struct Params {
     /// detected, as recorded frames want). A camera held for want of `R_bar` keeps seeing
     /// the scene a detection failed on; a frame whose target points moved by more than a
     /// pixel since the last failure, or came into or out of view, is detected at once
-    /// (while the target stays unseen the view counts as held).
+    /// (while the target stays unseen the view counts as held, and
+    /// [`Params::max_retry_wait_unseen`] bounds the waits instead).
     pub max_retry_wait: usize,
+    /// [`Params::max_retry_wait`] when the failed frame did not see the whole target: its
+    /// `R_bar` could serve no command, and the target coming into view ends the waits, so
+    /// they may grow longer (`0`: every such frame is detected).
+    pub max_retry_wait_unseen: usize,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).
     pub prior_tolerance: f64,
@@ -176,6 +181,7 @@ impl Default for Params {
             detect_beside: 1,
             beside_when_lost: false,
             max_retry_wait: 9,
+            max_retry_wait_unseen: 255,
             prior_tolerance: 10.0,
             prior_max_age: 30,
             start_tolerance: 60.0,

@@ -43,7 +43,9 @@
 //! 7, ... frames (`2^k - 1`, at most `max_retry_wait`) between detections while the view
 //! holds (the target's points within [`SAME_VIEW_PX`] of where the last failed frame saw
 //! them, or unseen in both): a camera held for want of `R_bar` sees the scene the detection
-//! failed on. A frame between is answered [`VanishingError::Retrying`].
+//! failed on. While the target is unseen the waits may grow to `max_retry_wait_unseen`
+//! (such a frame's `R_bar` serves no command, and the target coming back into view ends
+//! them). A frame between is answered [`VanishingError::Retrying`].
 
 use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
@@ -302,7 +304,8 @@ impl Estimator {
 
     /// Count a detection of a frame with nothing to track: one with `R_bar` ends the
     /// waits, one without lengthens them (0, 1, 3, 7, ... frames, at most
-    /// [`Params::max_retry_wait`]).
+    /// [`Params::max_retry_wait`], or [`Params::max_retry_wait_unseen`] if the frame did
+    /// not see the whole target).
     fn count_detection(&mut self, found: bool, g_px: Option<&Mat3>) {
         if found {
             self.retries = Retries::default();
@@ -310,10 +313,15 @@ impl Estimator {
         }
         let failures = self.retries.failures.saturating_add(1);
         let doubled = (1usize << (failures - 1).min(usize::BITS - 2)) - 1;
+        let target = self.target_seen(g_px);
+        let max_wait = match target {
+            Some(_) => self.params.max_retry_wait,
+            None => self.params.max_retry_wait_unseen,
+        };
         self.retries = Retries {
             failures,
-            target: self.target_seen(g_px),
-            wait: doubled.min(self.params.max_retry_wait),
+            target,
+            wait: doubled.min(max_wait),
         };
     }
 
