@@ -296,10 +296,13 @@ pub(crate) fn order_convex(points: [usize; 4], centers: &[PixelPoint]) -> Option
     Some(idx)
 }
 
-/// A strictly increasing function of `atan2(dy, dx)` on `(-pi, pi]` with the same cut (the
-/// negative `x` axis, `-0.0` below it as for `atan2`), without a transcendental call:
-/// `dx / (|dx| + |dy|)` runs from 1 to -1 over each half-plane. In `[-2, 2]`; 0 at the
-/// origin (whose order is never used: a vertex at the centroid is not strictly convex).
+/// A pseudo-angle that orders directions as `atan2(dy, dx)` does on `(-pi, pi]`, with the
+/// same cut (the negative `x` axis, `dy = -0.0` below it as for `atan2`), without a
+/// transcendental call: `dx / (|dx| + |dy|)` runs from 1 to -1 over each half-plane. In
+/// `[-2, 2]`. Up to rounding: directions within about 1e-16 rad of each other (and `dy =
+/// ±0.0` on the positive `x` axis) may compare equal where `atan2` tells them apart, and
+/// the origin gives 0. Neither changes [`order_convex`]: two vertices on one ray from
+/// their centroid, or one at it, make four points that are not strictly convex.
 fn pseudo_angle(dx: f64, dy: f64) -> f64 {
     let sum = dx.abs() + dy.abs();
     if !(sum > 0.0) {

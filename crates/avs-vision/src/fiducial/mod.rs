@@ -372,6 +372,11 @@ pub struct Params {
     pub max_ring_outliers: f64,
     /// Iterations of the ellipse-centre correction.
     pub center_correction_iterations: usize,
+    /// Tracking: while a point is lost the whole target is searched for every 5 frames;
+    /// each failed search of a view that held since the last failed one doubles the wait,
+    /// up to this many frames (5 or less, e.g. `0`: every 5 frames, as recorded frames
+    /// want, whose camera no controller holds).
+    pub max_search_every: usize,
 }
 
 impl Default for Params {
@@ -386,6 +391,7 @@ impl Default for Params {
             max_shape_change: 0.03,
             max_ring_outliers: 0.2,
             center_correction_iterations: 3,
+            max_search_every: 80,
         }
     }
 }

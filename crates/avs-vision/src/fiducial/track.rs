@@ -20,10 +20,12 @@
 //! fails, every next frame until the target is found).
 //!
 //! While a point is lost the whole target is searched for now and then (a detection from
-//! scratch, taken if it agrees with the measured points): 5 frames after the loss, then
-//! every 5 frames, and while the searches fail and the points hold within a pixel (a
-//! camera held for want of the lost point sees the same frame) the waits double, up to
-//! [`MAX_SEARCH_EVERY_FRAMES`]. [`Tracker::detections`] counts the detections run.
+//! scratch, taken if it agrees with the measured points): on the fifth frame of the loss,
+//! then every 5 frames, and while the searches fail and the points hold within
+//! [`SAME_VIEW_PX`] of where the last failed search saw them (a camera held for want of the
+//! lost point sees the same frame) the waits double, up to [`Params::max_search_every`];
+//! points that move bring the waits back to 5 (a search at once if 5 frames have passed).
+//! [`Tracker::detections`] counts the detections run.
 //!
 //! A marker is tracked by re-measuring its four edges around the predicted corners; if
 //! that fails it is detected again.
@@ -58,8 +60,9 @@ struct State {
     image_from_model: Option<Mat3>,
     /// Frames since the last full detection attempt while some point is lost.
     frames_since_search: usize,
-    /// Frames from one such search to the next ([`SEARCH_EVERY_FRAMES`], doubled after
-    /// each failed search of a held view, at most [`MAX_SEARCH_EVERY_FRAMES`]).
+    /// Frames from one such search to the next ([`SEARCH_EVERY_FRAMES`], doubled by a
+    /// failed search of a view that held since the last failed one, at most
+    /// [`Params::max_search_every`]).
     search_every: usize,
     /// The points at the last failed search (`None`: none since all four were measured,
     /// or the view changed since).
@@ -99,7 +102,11 @@ impl Tracker {
     }
 
     /// [`detect`], counted.
-    fn detect(&mut self, image: &GrayImage, reference: Option<&[PixelPoint; 4]>) -> Result<Detection, TargetError> {
+    fn detect_counted(
+        &mut self,
+        image: &GrayImage,
+        reference: Option<&[PixelPoint; 4]>,
+    ) -> Result<Detection, TargetError> {
         self.detections += 1;
         detect(image, &self.model, &self.params, reference)
     }
@@ -129,7 +136,7 @@ impl Tracker {
 
     fn acquire(&mut self, image: &GrayImage) -> Result<Observation, TargetError> {
         let reference = self.last_labelled;
-        let found = self.detect(image, reference.as_ref())?;
+        let found = self.detect_counted(image, reference.as_ref())?;
         Ok(self.start(&found))
     }
 
@@ -218,7 +225,7 @@ impl Tracker {
     /// lost, every [`SEARCH_EVERY_FRAMES`] frames the whole target is detected again and
     /// taken if it agrees with the measured points to [`AGREE_PX`]; while such searches
     /// fail and the points hold still, the waits between them double (at most
-    /// [`MAX_SEARCH_EVERY_FRAMES`]).
+    /// [`Params::max_search_every`]).
     fn remember(
         &mut self,
         image: &GrayImage,
@@ -235,7 +242,7 @@ impl Tracker {
             // labelled by least rotation from where it just was.
             self.state = None;
             self.last_labelled = Some(points);
-            if let Ok(found) = self.detect(image, Some(&st.points)) {
+            if let Ok(found) = self.detect_counted(image, Some(&st.points)) {
                 return self.start(&found);
             }
             return observation;
@@ -276,7 +283,7 @@ impl Tracker {
         // target now and then, and take it only if it agrees with the measured points.
         if count < 4 && next.frames_since_search >= next.search_every {
             next.frames_since_search = 0;
-            if let Ok(found) = self.detect(image, Some(&points)) {
+            if let Ok(found) = self.detect_counted(image, Some(&points)) {
                 let agrees = (0..4)
                     .filter(|&k| measured[k])
                     .all(|k| (found.points[k].u - points[k].u).hypot(found.points[k].v - points[k].v) < AGREE_PX);
@@ -287,7 +294,8 @@ impl Tracker {
             // Failed: a held camera sees the same frame again, so the next search of this
             // view waits twice as long.
             if next.searched.is_some() {
-                next.search_every = (2 * next.search_every).min(MAX_SEARCH_EVERY_FRAMES);
+                let longest = self.params.max_search_every.max(SEARCH_EVERY_FRAMES);
+                next.search_every = (2 * next.search_every).min(longest);
             }
             next.searched = Some(points);
         }
@@ -299,17 +307,16 @@ impl Tracker {
 /// With fewer measured points than this the track is dropped.
 const MIN_TRACKED_POINTS: usize = 2;
 /// While a point is lost, the whole target is detected again every this many frames
-/// (each failed search of a view that holds doubles it, up to [`MAX_SEARCH_EVERY_FRAMES`]:
-/// a camera held for want of the lost points keeps seeing what the search failed on),
+/// (a failed search of a view that held since the last failed one doubles it, up to
+/// [`Params::max_search_every`]: a camera held for want of the lost points keeps seeing
+/// what the search failed on),
 const SEARCH_EVERY_FRAMES: usize = 5;
 /// and taken if every measured point is within this of its detection, px.
 const AGREE_PX: f64 = 1.5;
-/// The longest wait between two searches of a held view, frames.
-const MAX_SEARCH_EVERY_FRAMES: usize = 80;
 /// A view holds while every point stays within this of where the last failed search saw
 /// it, px: far above the noise of a held camera's points (hundredths of a pixel), far
-/// below a moving camera's motion.
-const SAME_VIEW_PX: f64 = 1.0;
+/// below a moving camera's motion (the vanishing stage's pacing uses it too).
+pub(crate) const SAME_VIEW_PX: f64 = 1.0;
 /// A disk's fit must lie within this fraction of its minor semi-axis of its prediction,
 const GATE_MINOR_FRACTION: f64 = 0.5;
 /// or within this many pixels.

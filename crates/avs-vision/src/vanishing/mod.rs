@@ -127,16 +127,18 @@ pub struct Params {
     pub beside_when_lost: bool,
     /// Tracking: after a detection of a frame with no family left to track that gave no
     /// `R_bar`, how many such frames pass before the next detection: none after the first
-    /// failure, then 1, 3, 7, ... (`2^k - 1`), at most this many (`0`: every such frame is
-    /// detected, as recorded frames want). A camera held for want of `R_bar` keeps seeing
+    /// failure, then 1, 3, 7, ... (`2^k - 1`), at most this many (`0`, with
+    /// [`Params::max_retry_wait_unseen`] `0` too: every such frame is detected, as
+    /// recorded frames want). A camera held for want of `R_bar` keeps seeing
     /// the scene a detection failed on; a frame whose target points moved by more than a
     /// pixel since the last failure, or came into or out of view, is detected at once
     /// (while the target stays unseen the view counts as held, and
     /// [`Params::max_retry_wait_unseen`] bounds the waits instead).
     pub max_retry_wait: usize,
-    /// [`Params::max_retry_wait`] when the failed frame did not see the whole target: its
-    /// `R_bar` could serve no command, and the target coming into view ends the waits, so
-    /// they may grow longer (`0`: every such frame is detected).
+    /// [`Params::max_retry_wait`] when the failed frame did not see the whole target of a
+    /// reference that has one: its `R_bar` could serve no command, and the target coming
+    /// into view ends the waits, so they may grow longer (`0`: every such frame is
+    /// detected).
     pub max_retry_wait_unseen: usize,
     /// Mode (c): a root is chosen by continuity only if it is this close to the last
     /// frame's `R_bar` (relative rotation angle, degrees).
@@ -230,7 +232,8 @@ pub enum VanishingError {
         frames_left: usize,
     },
     /// No family is tracked, the last detections of such frames gave no `R_bar`, and the
-    /// next is due in a few frames ([`Params::max_retry_wait`]).
+    /// next is due in a few frames ([`Params::max_retry_wait`],
+    /// [`Params::max_retry_wait_unseen`]).
     #[error("no line family to track, and the last detection found none to use: the next in {frames_left} frames")]
     Retrying {
         /// Frames until the next detection.

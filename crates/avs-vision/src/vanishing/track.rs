@@ -51,6 +51,7 @@ use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
 use super::segments::{self, Segment};
 use super::{check_image, FamilyStatus, FrameResult, Mode, Params, Reference, VanishingError};
+use crate::fiducial::track::SAME_VIEW_PX;
 use avs_core::geometry::homography::{self, apply};
 use avs_core::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
@@ -98,11 +99,12 @@ pub struct Estimator {
     struggling: bool,
     /// Detections in a row of frames with nothing to track that gave no `R_bar`, where
     /// the last of them saw the target (if it did), and how many such frames still pass
-    /// before the next ([`Params::max_retry_wait`]).
+    /// before the next ([`Params::max_retry_wait`], [`Params::max_retry_wait_unseen`]).
     retries: Retries,
 }
 
-/// The pacing of detections while they keep failing ([`Params::max_retry_wait`]).
+/// The pacing of detections while they keep failing ([`Params::max_retry_wait`],
+/// [`Params::max_retry_wait_unseen`]).
 #[derive(Debug, Clone, Copy, Default)]
 struct Retries {
     failures: u32,
@@ -111,11 +113,6 @@ struct Retries {
     target: Option<[PixelPoint; 4]>,
     wait: usize,
 }
-
-/// How far a target point may move from where the last failed detection's frame saw it
-/// for the frame to count as the same view, px: far above the noise of a held camera's
-/// points (hundredths of a pixel), far below a moving camera's motion.
-const SAME_VIEW_PX: f64 = 1.0;
 
 /// A detection running on its own thread, with what its frame's labelling needs.
 #[derive(Debug, Clone)]
@@ -305,7 +302,7 @@ impl Estimator {
     /// Count a detection of a frame with nothing to track: one with `R_bar` ends the
     /// waits, one without lengthens them (0, 1, 3, 7, ... frames, at most
     /// [`Params::max_retry_wait`], or [`Params::max_retry_wait_unseen`] if the frame did
-    /// not see the whole target).
+    /// not see the whole target of a reference that has one).
     fn count_detection(&mut self, found: bool, g_px: Option<&Mat3>) {
         if found {
             self.retries = Retries::default();
@@ -314,9 +311,11 @@ impl Estimator {
         let failures = self.retries.failures.saturating_add(1);
         let doubled = (1usize << (failures - 1).min(usize::BITS - 2)) - 1;
         let target = self.target_seen(g_px);
-        let max_wait = match target {
-            Some(_) => self.params.max_retry_wait,
-            None => self.params.max_retry_wait_unseen,
+        // Without the whole target in view the frame's `R_bar` serves no command (in a
+        // reference without the target, mode (a) needs none: the usual bound).
+        let max_wait = match (target, self.reference.target) {
+            (None, Some(_)) => self.params.max_retry_wait_unseen,
+            _ => self.params.max_retry_wait,
         };
         self.retries = Retries {
             failures,
