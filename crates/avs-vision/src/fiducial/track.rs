@@ -571,8 +571,9 @@ fn flood(mask: &mut [u8], stack: &mut Vec<usize>, start: usize, (ww, wh): (usize
     r
 }
 
-/// Whether every point of `now` is within [`SAME_VIEW_PX`] of its place in `then`.
-fn same_view(then: &[PixelPoint; 4], now: &[PixelPoint; 4]) -> bool {
+/// Whether every point of `now` is within [`SAME_VIEW_PX`] of its place in `then` (the
+/// vanishing stage's pacing asks it too).
+pub(crate) fn same_view(then: &[PixelPoint; 4], now: &[PixelPoint; 4]) -> bool {
     then.iter()
         .zip(now)
         .all(|(a, b)| (a.u - b.u).hypot(a.v - b.v) <= SAME_VIEW_PX)

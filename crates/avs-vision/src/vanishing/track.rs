@@ -42,16 +42,19 @@
 //! track that gives no `R_bar`, the next such frame is detected, then the stage waits 1, 3,
 //! 7, ... frames (`2^k - 1`, at most `max_retry_wait`) between detections while the view
 //! holds (the target's points within [`SAME_VIEW_PX`] of where the last failed frame saw
-//! them, or unseen in both): a camera held for want of `R_bar` sees the scene the detection
-//! failed on. While the target is unseen the waits may grow to `max_retry_wait_unseen`
-//! (such a frame's `R_bar` serves no command, and the target coming back into view ends
-//! them). A frame between is answered [`VanishingError::Retrying`].
+//! them, as the target stage's pacing asks, or unseen in both): a camera held for want of
+//! `R_bar` sees the scene the detection failed on. While the target is unseen the waits
+//! may grow to `max_retry_wait_unseen` (such a frame's `R_bar` serves no command, and the
+//! target coming back into view ends them). A frame between is answered
+//! [`VanishingError::Retrying`].
+//!
+//! [`SAME_VIEW_PX`]: crate::fiducial::track::SAME_VIEW_PX
 
 use super::correspond::{correspond, estimate, Prior};
 use super::families::{self, Family};
 use super::segments::{self, Segment};
 use super::{check_image, FamilyStatus, FrameResult, Mode, Params, Reference, VanishingError};
-use crate::fiducial::track::SAME_VIEW_PX;
+use crate::fiducial::track::same_view;
 use avs_core::geometry::homography::{self, apply};
 use avs_core::geometry::{Mat3, PixelPoint};
 use image::GrayImage;
@@ -276,15 +279,11 @@ impl Estimator {
 
     /// The answer to a frame with nothing to track while detections keep failing and the
     /// next is not due ([`Params::max_retry_wait`]; `None`: detect it). A frame that sees
-    /// the target where the last failed one did not, or not where it did (a point moved
-    /// by more than [`SAME_VIEW_PX`]), or no longer sees it, ends the waits: the view
-    /// changed.
+    /// the target where the last failed one did not, or not where it did (not
+    /// [`same_view`]), or no longer sees it, ends the waits: the view changed.
     fn wait_to_retry(&mut self, g_px: Option<&Mat3>) -> Option<FrameResult> {
         let changed = match (self.target_seen(g_px), self.retries.target) {
-            (Some(now), Some(then)) => now
-                .iter()
-                .zip(&then)
-                .any(|(a, b)| (a.u - b.u).hypot(a.v - b.v) > SAME_VIEW_PX),
+            (Some(now), Some(then)) => !same_view(&then, &now),
             (None, None) => false,
             _ => true,
         };
