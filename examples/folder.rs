@@ -80,16 +80,10 @@ fn print_line(name: &str, status: &str, twist: &Twist, note: &str) {
 fn run(args: &Args) -> Result<(), String> {
     // Teach once: find and label the target in the desired image, and its line families.
     let desired = read_gray(&args.desired).map_err(|e| format!("desired image {e}"))?;
-    // Recorded frames: each answered in full, its vanishing points detected in the frame
-    // when tracking cannot give them and neither stage's detections paced after failures
-    // (a robot loop would leave `detect_beside` at 1, so that no frame waits for a
-    // detection, and the waits at their defaults, as its camera is held while detections
-    // fail).
-    let mut params = Params::default();
-    params.vanishing.detect_beside = 0;
-    params.vanishing.max_retry_wait = 0;
-    params.vanishing.max_retry_wait_unseen = 0;
-    params.fiducial.max_search_every = 0;
+    // Recorded frames: each answered in full, nothing detected beside or paced (a robot
+    // loop keeps `Params::default()`, so that no frame waits for a detection and failing
+    // detections of a held camera are paced).
+    let params = Params::recorded();
     let (mut pipeline, taught) = Pipeline::teach(&desired, &TargetPrior::Auto, None, params)
         .map_err(|e| format!("{}: {e}", args.desired.display()))?;
     eprintln!("folder: {}: taught {}", args.desired.display(), taught.model.describe());

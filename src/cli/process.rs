@@ -158,15 +158,8 @@ impl Chain {
     /// Teach the pipeline the desired image (saying what it found) and build the
     /// controller for frames at `fps`.
     fn teach(args: &ProcessArgs, desired: &GrayImage, prior: &TargetPrior, fps: f64) -> anyhow::Result<Chain> {
-        // Recorded frames: each is answered in full (its vanishing points detected in the
-        // frame when tracking cannot give them, and neither stage's detections paced after
-        // failures: no controller holds the camera that recorded them), as no control path
-        // waits on them.
-        let mut params = pipeline::Params::default();
-        params.vanishing.detect_beside = 0;
-        params.vanishing.max_retry_wait = 0;
-        params.vanishing.max_retry_wait_unseen = 0;
-        params.fiducial.max_search_every = 0;
+        // Recorded frames: each is answered in full, as no control path waits on them.
+        let params = pipeline::Params::recorded();
         let (pipeline, taught) = Pipeline::teach(desired, prior, args.choice.points(), params).map_err(|e| {
             let hint = super::choice::how_to_choose(&e, false);
             anyhow::anyhow!("{}: {e}{hint}", args.desired.display())

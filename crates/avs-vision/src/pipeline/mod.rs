@@ -48,6 +48,22 @@ pub struct Params {
     pub accept_duplicates: bool,
 }
 
+impl Params {
+    /// For recorded frames, which no control path waits on and no controller held: every
+    /// frame answered in full, its vanishing points detected in the frame when tracking
+    /// cannot give them (`detect_beside = 0`), and neither stage's detections paced after
+    /// failures (`max_retry_wait`, `max_retry_wait_unseen` and `max_search_every` at 0).
+    /// A robot loop keeps the defaults.
+    pub fn recorded() -> Self {
+        let mut params = Self::default();
+        params.vanishing.detect_beside = 0;
+        params.vanishing.max_retry_wait = 0;
+        params.vanishing.max_retry_wait_unseen = 0;
+        params.fiducial.max_search_every = 0;
+        params
+    }
+}
+
 /// Milliseconds spent per stage in a frame, or their mean over a run (`None`: the stage
 /// did not run).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
